@@ -133,10 +133,11 @@ TERMS = tuple(EnvConfig().weights)                            # the reward terms
 def rot_matrix(quat: np.ndarray) -> np.ndarray:
     """World-from-base rotation matrices of xyzw quaternions. (n, 4) -> (n, 3, 3)"""
     x, y, z, w = quat.T
-    rows = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
-    return np.stack([np.stack(r, -1) for r in rows], 1)
+    r = np.empty((len(quat), 3, 3))
+    r[:, 0, 0], r[:, 0, 1], r[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    r[:, 1, 0], r[:, 1, 1], r[:, 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    r[:, 2, 0], r[:, 2, 1], r[:, 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return r
 
 
 def alpha_angle(rot: np.ndarray) -> np.ndarray:
@@ -266,6 +267,8 @@ class World:
             p.setJointMotorControlArray(b, list(range(16)), pb.VELOCITY_CONTROL, forces=[0] * 16)
             self.bodies.append(b)
         self.base_mass = p.getDynamicsInfo(self.bodies[0], -1)[0]
+        self.robot_of = np.full(p.getNumBodies() + 1, -1)          # Bullet body id -> robot k
+        self.robot_of[self.bodies] = np.arange(n)
         self.max_steps, f0 = int(round(cfg.episode_s / dt)), np.zeros
         # per-robot episode variables (steps counted from the episode start)
         self.ep_step, self.sit_step, self.prefix, self.stand_steps = f0((4, n), int)
@@ -286,22 +289,26 @@ class World:
         bodies = [self.bodies[k] for k in idx]
         base = [p.getBasePositionAndOrientation(b) for b in bodies]
         vel = [p.getBaseVelocity(b) for b in bodies]
-        js = [p.getJointStates(b, range(16)) for b in bodies]
+        # per robot: 16 joint states (q, qd, reaction forces, motor torque), transposed by zip
+        js = [tuple(zip(*p.getJointStates(b, range(16)))) for b in bodies]
         ws = [p.getLinkStates(b, WHEEL_JOINTS.tolist()) for b in bodies]
         self.pos[idx], self.quat[idx] = [x[0] for x in base], [x[1] for x in base]
         self.lin_w[idx], self.ang_w[idx] = [x[0] for x in vel], [x[1] for x in vel]
-        j = np.array([s[:2] + s[3:] for r in js for s in r]).reshape(len(idx), 16, 3)
-        self.q[idx], self.qd[idx] = j[..., 0], j[..., 1]
-        self.tau[idx[:, None], WHEEL_JOINTS] = j[:, WHEEL_JOINTS, 2]       # the velocity motors' torque
+        j = np.array([(r[0], r[1], r[3]) for r in js])                       # (n, 3, 16)
+        self.q[idx], self.qd[idx] = j[:, 0], j[:, 1]
+        self.tau[idx[:, None], WHEEL_JOINTS] = j[:, 2, WHEEL_JOINTS]       # the velocity motors' torque
         self.wheel_w[idx] = [[s[0] for s in r] for r in ws]
         self.ground[idx], self.table_c[idx] = False, False
-        for k, b in zip(idx, bodies) if contacts else ():
-            for cp in p.getContactPoints(bodyA=b):
-                other, link = (cp[2], cp[3]) if cp[1] == b else (cp[1], cp[4])
-                if other == self.plane:
-                    self.ground[k, link + 1] = True
-                elif other == self.tables[k]:
-                    self.table_c[k] = True
+        if contacts:
+            # one call for the whole world: rows (body A, body B, link A, link B), read both ways
+            c = np.array([cp[1:5] for cp in p.getContactPoints()], dtype=np.int64).reshape(-1, 4)
+            for body, other, link in ((c[:, 0], c[:, 1], c[:, 2]), (c[:, 1], c[:, 0], c[:, 3])):
+                k = self.robot_of[body]                                      # -1: not a robot
+                mine = (k >= 0) & np.isin(k, idx)
+                k, other, link = k[mine], other[mine], link[mine]
+                ground = other == self.plane
+                self.ground[k[ground], link[ground] + 1] = True
+                self.table_c[k[other == self.tables[k]]] = True
         self._derive()
 
     def _derive(self):
@@ -400,10 +407,13 @@ class World:
                                         forces=[cfg.wheel_torque_limit] * 4)
         get, put, step = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation
         gain = self.PHYS_DT / (cfg.actuator_tau_s + self.PHYS_DT)
-        for _ in range(self.DECIMATION):
-            qs = np.array([s[:2] for b in bodies for s in get(b, legs)]).reshape(n, 12, 2)  # (n, L, 2)
+        for i in range(self.DECIMATION):
+            if i == 0:      # the state _read at the end of the last step (a push moves the base only)
+                q, qd = self.q[:, LEG_JOINTS], self.qd[:, LEG_JOINTS]
+            else:
+                q, qd = np.array([tuple(zip(*get(b, legs)))[:2] for b in bodies]).transpose(1, 0, 2)
             # tau = kp (q0 + 0.5 a - q) - kd qd, clipped to the drive's limit
-            tau = np.clip(cfg.kp * (q_target - qs[..., 0]) - cfg.kd * qs[..., 1], -lim, lim)
+            tau = np.clip(cfg.kp * (q_target - q) - cfg.kd * qd, -lim, lim)
             if cfg.actuator_model:
                 # drive stand-in: the command arrives latency steps late, then a first-order lag
                 self.drive_hist = np.concatenate([tau[None], self.drive_hist[:-1]])

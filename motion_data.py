@@ -99,7 +99,8 @@ def quat_rotate_inverse(quat_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
     q_vec, q_w = quat_xyzw[..., :3], quat_xyzw[..., 3:4]
     # R^T v = v (2 w^2 - 1) - 2 w (q_vec x v) + 2 q_vec (q_vec . v)
     a = v * (2.0 * q_w**2 - 1.0)
-    b = np.cross(q_vec, v) * (2.0 * q_w)
+    qx, qy, qz, vx, vy, vz = q_vec[..., 0], q_vec[..., 1], q_vec[..., 2], v[..., 0], v[..., 1], v[..., 2]
+    b = np.stack([qy * vz - qz * vy, qz * vx - qx * vz, qx * vy - qy * vx], -1) * (2.0 * q_w)  # q x v
     c = q_vec * (2.0 * np.sum(q_vec * v, axis=-1, keepdims=True))
     return a - b + c
 
