@@ -611,6 +611,28 @@ def play_command(args) -> int:
 CLI_FIELDS = ("preset", "num_envs", "iterations", "seed", "device", "run_name", "save_every")
 
 
+def apply_setting(cfg: TrainConfig, item: str) -> None:
+    """--set KEY=VALUE: KEY a TrainConfig field, ppo.<field>, disc.<field> or env.<EnvConfig
+    field>; VALUE in JSON (true, 0.5, [1, 0, 5]), else taken as a string."""
+    from env_aow import EnvConfig
+    key, sep, text = item.partition("=")
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        value = text
+    value = tuple(value) if isinstance(value, list) else value
+    head, _, name = key.partition(".")
+    target = {"ppo": cfg.ppo, "disc": cfg.disc}.get(head) if name else cfg
+    known = {f.name for f in fields(EnvConfig if head == "env" else target or cfg)} if sep else set()
+    if not sep or (name or key) not in known or (head not in ("ppo", "disc", "env") and name):
+        raise ConfigError(f"--set {item!r}: expected KEY=VALUE with KEY a field of TrainConfig, "
+                          f"ppo.<PPOConfig field>, disc.<DiscConfig field> or env.<EnvConfig field>")
+    if head == "env":
+        cfg.env = {**cfg.env, name: value}
+    else:
+        setattr(target, name or key, value)
+
+
 def config_from_args(args) -> TrainConfig:
     args.preset = args.preset or "paper"
     if args.preset not in PRESETS:
@@ -620,6 +642,8 @@ def config_from_args(args) -> TrainConfig:
     for name in CLI_FIELDS[1:]:
         if getattr(args, name) is not None:
             setattr(cfg, name, getattr(args, name))
+    for item in getattr(args, "set", None) or ():
+        apply_setting(cfg, item)
     if cfg.iterations < 1 or cfg.num_envs < 1 or cfg.save_every < 1:
         raise ConfigError("iterations, num_envs and save_every must be >= 1")
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
@@ -638,6 +662,8 @@ def train_command(args) -> int:
             if getattr(args, name) is not None and getattr(args, name) != getattr(saved, name):
                 raise ConfigError(f"--resume: {name} is {getattr(saved, name)!r} in {run_dir}; "
                                   f"it cannot change mid-run")
+        if args.set:
+            raise ConfigError("--resume continues the saved settings; --set needs a new run")
         cfg = replace(saved, **{n: getattr(args, n) for n in ("iterations", "device", "save_every")
                                 if getattr(args, n) is not None})      # these may change
     elif (run_dir / "checkpoint.pt").exists() and not args.overwrite:
@@ -665,6 +691,8 @@ def main(argv=None) -> int:
     for f in map(by_name.get, CLI_FIELDS):
         t.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=None,
                        help=f"{f.metadata['help']} (default: the preset's; {f.default!r} in `paper`)")
+    t.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="any other setting, repeatable: env.table_terminates=false, ppo.learning_rate=3e-4")
     t.add_argument("--resume", action="store_true", help="continue runs/<run-name> where it stopped")
     t.add_argument("--overwrite", action="store_true", help="start over in an existing run folder")
     t.add_argument("--no-eval", action="store_true", help="skip the evaluation at the end")

@@ -175,6 +175,19 @@ def test_every_experiment_preset_uses_only_styles_of_its_tasks():
     assert set(multiamp.PRESETS["all"]().clips) == {"walk", "duck", "sit"}
 
 
+def test_set_overrides_nested_fields_and_names_unknown_keys():
+    cfg = multiamp.PRESETS["duck_only"]()
+    for item in ("env.table_terminates=false", "disc.style_weight=0.1", "ppo.num_steps=12",
+                 "task_weights=[0, 1, 2]", "run_name=abc"):
+        multiamp.apply_setting(cfg, item)
+    assert cfg.env["table_terminates"] is False and cfg.disc.style_weight == 0.1
+    assert cfg.ppo.num_steps == 12 and cfg.task_weights == (0, 1, 2) and cfg.run_name == "abc"
+    assert cfg.env["walk_prefix_s"] == (0.0, 0.0)            # the preset's other env settings stay
+    for bad in ("env.no_such_field=1", "ppo.nope=1", "iterations", "other.iterations=3"):
+        with pytest.raises(multiamp.ConfigError, match="expected KEY=VALUE"):
+            multiamp.apply_setting(cfg, bad)
+
+
 # ---- the program itself, on the wheeled ANYmal: smoke preset, resume, eval, play ----
 def run_cli(*args, timeout=240):
     import subprocess
