@@ -87,6 +87,9 @@ class EnvConfig:
     table_size: tuple = (0.8, 1.2, 0.05)    # x length, y width, thickness (m), chosen
     table_dist: tuple = (1.0, 1.5)          # base -> table front at reset (m), chosen
     goal_behind: float = 0.6                # goal x = table back + this (m), chosen
+    duck_cmd_vx: float = 0.0                # > 0: duck robots see the command (this, 0, 0) until
+                                            # past the goal, and get Table I's tracking terms (not
+                                            # in the paper: multiamp.py CPU_ENV)
     table_terminates: bool = True           # touching the table ends the episode
     kp: float = 80.0                        # legged_gym anymal_c stiffness
     kd: float = 2.0                         # legged_gym anymal_c damping
@@ -112,10 +115,11 @@ class EnvConfig:
     payload_range: tuple = (-5.0, 5.0)      # legged_gym added_mass_range (kg)
     reset_joint_noise: float = 0.1          # U(+-) rad on the leg joints around q0 (chosen)
     reset_vel_noise: float = 0.1            # U(+-) m/s, rad/s on the base velocity (chosen)
-    # Table I / II. dof_acc -1e-4 dominates early: -0.52 per step at random actions of std 0.3
+    # Table I / II, and `table` (not in the paper, 0 here): 1 while a duck robot touches its
+    # table, for training with table_terminates off (multiamp.py CPU_ENV). dof_acc -1e-4 dominates early: -0.52 per step at random actions of std 0.3
     # against +0.03 for a perfect lin_vel (measured here; legged_gym uses -2.5e-7)
     weights: dict = field(default_factory=lambda: dict(     # in the order of TERMS
-        torque=-1e-4, dof_vel=-1e-4, dof_acc=-1e-4, lin_vel=1.5, ang_vel=1.5, duck=2.0,
+        torque=-1e-4, dof_vel=-1e-4, dof_acc=-1e-4, lin_vel=1.5, ang_vel=1.5, duck=2.0, table=0.0,
         alpha=2.0, height=3.0, feet=-2.0, wheels=-0.003, shoulder=-1.0, stand_pose=1.0,
         track_lin=2.0, track_ang=2.0, un_stand=-3.0, sit_down=2.65, sit_dof_vel=-0.015,
         sit_dof_pos=3.0))
@@ -335,6 +339,7 @@ class World:
         """(vx, vy, yaw) in the observation after k steps. (n, 3)"""
         cmd = self.cmd_base.copy()
         cmd[(self.tasks == 2) & (k >= self.sit_step)] = 0.0           # navigation ends on "sit"
+        cmd[(self.tasks == 1) & (self.pos[:, 0] < self.goal_x), 0] = self.cfg.duck_cmd_vx
         cmd[k < self.prefix] = (self.cfg.walk_prefix_vx, 0.0, 0.0)
         return cmd
 
@@ -449,10 +454,12 @@ class World:
         s, f = self.standing.astype(float), self.front_c.astype(float)
         q, qd, lin, ang, goal_dx = self.q, self.qd, self.lin_b, self.ang_b, self.goal_x - self.pos[:, 0]
         values = {**table1_terms(self.tau, qd, self.qd_prev, self.dt, cmd, lin, ang, goal_dx),
-                  **table2_terms(self.alpha, self.height, f, s, q, qd, cmd, lin, ang)}
+                  **table2_terms(self.alpha, self.height, f, s, q, qd, cmd, lin, ang),
+                  "table": self.table_c.astype(float)}
         walk, nav, after = (t == 0) | prefix, stand & self.standing, sit & ~buffer
+        walk |= (t == 1) & (cfg.duck_cmd_vx > 0)                    # duck robots track theirs
         masks = {"torque": ~buffer, "dof_vel": ~buffer, "dof_acc": ~buffer, "lin_vel": walk,
-                 "ang_vel": walk, "duck": (t == 1) & ~prefix, "track_lin": nav, "track_ang": nav,
+                 "ang_vel": walk, "duck": (t == 1) & ~prefix, "table": (t == 1) & ~prefix, "track_lin": nav, "track_ang": nav,
                  **dict.fromkeys(("alpha", "height", "feet", "wheels", "shoulder", "stand_pose"), stand),
                  **dict.fromkeys(("un_stand", "sit_down", "sit_dof_vel", "sit_dof_pos"), after)}
         scale = self.dt if cfg.reward_dt_scale else 1.0

@@ -89,11 +89,25 @@ CPU_ENV = {
     # duck and stand-up episodes start with up to 1.5 s of walking, so the policy also
     # learns the selector switches walk -> duck and walk -> stand that `eval` measures
     "walk_prefix_s": (0.0, 1.5),
+    # Touching the duck table ends nothing: the robot is held at the table's edge and pays
+    # the `table` term below while it touches, until it finds the crouch that gets it under.
+    # Ending the episode on contact taught it to stop short of the table instead (measured,
+    # duck_only, 64 robots, 150 iterations: 0 % success, every episode ended at the table).
+    # `eval` still counts any contact as a failed duck.
+    "table_terminates": False,
+    # Duck robots see the command "forward at 0.5 m/s" (the duck clip's speed) until past the
+    # goal and are paid Table I's tracking terms for it: exp(-0.8 |x_goal - x|) alone grows
+    # too slowly within PPO's horizon (gamma 0.99: 2 s), and they crawled at 0.1 m/s (measured,
+    # duck_only as above, table term on: 1.2-1.6 m short of the goal after 10 s)
+    "duck_cmd_vx": 0.5,
 }
 # Table I's -1e-4 on ||qdd||^2 and ||tau||^2, times dt, outweighs the tracking reward ~100x
 # at the start, and a negative per-step reward teaches the robot to end episodes early
 # (measured: done rate 0.2 -> 0.7 per step). legged_gym's weights for the two:
-CPU_PENALTIES = {"dof_acc": -2.5e-7, "torque": -1e-5}
+CPU_PENALTIES = {"dof_acc": -2.5e-7, "torque": -1e-5,
+                 # not in the paper: -3 x dt per step touching the table, more than the duck
+                 # reward can pay (2 x dt x exp(-0.8 |x_goal - x|) <= 2 x dt)
+                 "table": -3.0}
 
 
 def _experiment(weights, iterations=1000):

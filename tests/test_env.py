@@ -222,6 +222,25 @@ def test_duck_table_is_hit_by_a_robot_driving_upright():
         env.close()
 
 
+def test_table_contact_term_without_termination():
+    # table_terminates off: the upright robot keeps touching; the `table` term is w * 1 * dt then
+    env = AowEnv(EnvConfig(num_envs=1, num_workers=0, task_weights=(0, 1, 0), table_terminates=False,
+                           weights={**EnvConfig().weights, "table": -3.0}))
+    env.reset()
+    a = zeros(env)
+    a[:, env_aow.WHEEL_JOINTS] = 1.0                                # 1 m/s into the table
+    touching, terms = [], []
+    for _ in range(80):          # 1.6 s: at the table edge from ~1 s on; later it is pushed over
+        _, _, done, ex = env.step(a)
+        assert not done[0]
+        touching.append(bool(ex["state"]["table_contact"][0]))
+        terms.append(ex["rew_terms"]["table"][0].item())
+    assert sum(touching) > 20 and not touching[0]                   # pressed against the edge
+    # -3 * 0.02 = -0.06 on every touching step, 0 on the others
+    assert terms == pytest.approx([-0.06 if c else 0.0 for c in touching], abs=1e-7)
+    env.close()
+
+
 def test_sit_buffer_gives_zero_task_reward_and_switches_the_style():
     env = make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_s=0.3, episode_s=2.0)
     env.reset()
@@ -370,6 +389,26 @@ def test_walk_prefix_switches_from_walk_to_the_task_style():
     # walking prefix: the forward command (0.5, 0, 0), x 2 in the observation
     np.testing.assert_allclose(log[0]["state"]["command"][0].numpy(), [0.5, 0, 0])
     env.close()
+
+
+def test_duck_command_until_the_goal_and_its_tracking_terms():
+    for vx in (0.0, 0.5):                                   # 0: the paper's duck, no command
+        env = make(n=1, weights=(0, 1, 0), duck_cmd_vx=vx)
+        obs = env.reset()
+        assert obs[0, 9].item() == pytest.approx(2 * vx)     # command column 9, scale 2
+        ex = env.step(zeros(env))[3]
+        np.testing.assert_allclose(ex["state"]["command"][0].numpy(), [vx, 0, 0])
+        assert ex["rew_masks"]["lin_vel"][0].item() == (vx > 0) and ex["rew_masks"]["duck"][0].item()
+        if vx > 0:       # Table I: 1.5 dt exp(-||(0.5, 0) - v_xy||^2 / 0.25), v in the base frame
+            v = env.worlds[0].lin_b[0, :2]
+            assert ex["rew_terms"]["lin_vel"][0].item() == pytest.approx(
+                1.5 * 0.02 * math.exp(-((0.5 - v[0]) ** 2 + v[1] ** 2) / 0.25), rel=1e-5)
+            # past the goal the command is 0
+            goal = ex["state"]["goal_dx"][0].item()
+            set_state(env, 0, base_pos=[goal + 0.5, 0, 0.65])
+            ex = env.step(zeros(env))[3]
+            np.testing.assert_allclose(ex["state"]["command"][0].numpy(), [0, 0, 0])
+        env.close()
 
 
 def test_actuator_model_slows_the_knee_response():
