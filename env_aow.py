@@ -126,6 +126,10 @@ class EnvConfig:
     reward_dt_scale: bool = True            # legged_gym multiplies reward scales by dt
     solver_iterations: int = 20             # REFERENCE.md sec. 5: fewer make the robot sag
     wheel_friction: float = 1.0             # x ground 1.0; Bullet's 0.5 x 0.5 let the legs splay
+    wheel_lateral_friction: float = 1.0     # x wheel_friction along the axle (Bullet's anisotropic
+                                            # friction). 0.3 lets a scripted skid turn reach 0.83
+                                            # rad/s (1.0: 0.18, then a fall), but walk_only did no
+                                            # better with it (measured, README): 1.0, isotropic
     robots_per_world: int = 32              # Bullet's solver slows past ~32 per world: measured
 
 
@@ -379,8 +383,9 @@ class World:
             p.resetBasePositionAndOrientation(b, o + [0, 0, max(z, 2 - wz + WHEEL_RADIUS + 0.005)], quat)
             p.resetBaseVelocity(b, lin, ang)
             mu = r.uniform(*cfg.friction_range) if cfg.randomize_friction else cfg.wheel_friction
-            for w in WHEEL_JOINTS:
-                p.changeDynamics(b, int(w), lateralFriction=mu)          # x ground: Bullet's product
+            for w in WHEEL_JOINTS:                                       # x ground: Bullet's product
+                p.changeDynamics(b, int(w), lateralFriction=mu,          # along the axle (local y): less
+                                 anisotropicFriction=[1.0, cfg.wheel_lateral_friction, 1.0])
             extra = r.uniform(*cfg.payload_range) if cfg.randomize_payload else 0.0
             p.changeDynamics(b, -1, mass=self.base_mass + extra)
             pre = self.prefix[k] = int(round(r.uniform(*cfg.walk_prefix_s) / dt)) \
