@@ -559,6 +559,15 @@ class World:
         pb.disconnect(self.p.cid)
 
 
+def join(parts):
+    """Results of several worlds as one: arrays end to end along the robot axis, dicts key by
+    key (a key some worlds lack is joined over those that have it), numbers summed."""
+    if isinstance(parts[0], dict):
+        keys = dict.fromkeys(k for p in parts for k in p)
+        return {k: join([p[k] for p in parts if k in p]) for k in keys}
+    return np.concatenate(parts) if isinstance(parts[0], np.ndarray) else sum(parts)
+
+
 def _worker(conn, cfg, specs):
     """Worker process: Worlds built from specs, driven by (method, per-world args) messages."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the trainer's: it checkpoints
@@ -567,7 +576,8 @@ def _worker(conn, cfg, specs):
         conn.send(("ok", None))
         while (msg := conn.recv())[0] != "close":
             try:
-                conn.send(("ok", [getattr(w, msg[0])(*a) for w, a in zip(worlds, msg[1])]))
+                out = [getattr(w, msg[0])(*a) for w, a in zip(worlds, msg[1])]
+                conn.send(("ok", join(out) if msg[2] else out))
             except Exception:
                 conn.send(("error", traceback.format_exc()))
     except EOFError:                                             # the parent has gone
@@ -598,6 +608,9 @@ class AowEnv:
         self.groups = [np.arange(i, cfg.num_envs, m) for i in range(m)]
         specs = [(g, tasks[g], [cfg.seed, i]) for i, g in enumerate(self.groups)]
         self.owner = [list(range(i, m, w)) for i in range(w)]        # the worlds of each worker
+        # robots of each worker's joined results, in its order (in-process: all worlds, one part)
+        self.rows = [np.concatenate([self.groups[i] for i in mine]) for mine in
+                     (self.owner if cfg.num_workers else [list(range(m))])]
         self.procs, self.conns, self.worlds = [], [], []
         if cfg.num_workers == 0:
             self.worlds = [World(cfg, *spec) for spec in specs]
@@ -622,13 +635,17 @@ class AowEnv:
             raise RuntimeError(f"env_aow worker failed:\n{value}")
         return value
 
-    def _call(self, name, per_world_args=None):
-        """World.name(*args) in every world, the workers in parallel; results in world order."""
+    def _call(self, name, per_world_args=None, joined=False):
+        """World.name(*args) in every world, the workers in parallel; results in world order,
+        or joined: one result per worker (fewer, larger messages), robots as in self.rows."""
         per_world_args = per_world_args or [()] * len(self.groups)
         if self.worlds:
-            return [getattr(w, name)(*a) for w, a in zip(self.worlds, per_world_args)]
+            out = [getattr(w, name)(*a) for w, a in zip(self.worlds, per_world_args)]
+            return [join(out)] if joined else out
         for conn, mine in zip(self.conns, self.owner):
-            conn.send((name, [per_world_args[i] for i in mine]))
+            conn.send((name, [per_world_args[i] for i in mine], joined))
+        if joined:
+            return [self._answer(conn) for conn in self.conns]
         results = [None] * len(self.groups)
         for conn, mine in zip(self.conns, self.owner):
             for i, r in zip(mine, self._answer(conn)):
@@ -636,27 +653,24 @@ class AowEnv:
         return results
 
     def _merge(self, parts):
-        """Per-world arrays (n_w, ...) (or dicts of them) back in robot order (N, ...)."""
+        """Joined per-worker arrays (or dicts of them) back in robot order (N, ...)."""
         if isinstance(parts[0], dict):
             return {key: self._merge([p[key] for p in parts]) for key in parts[0]}
         out = np.empty((self.num_envs,) + parts[0].shape[1:], dtype=parts[0].dtype)
-        for g, p in zip(self.groups, parts):
-            out[g] = p
+        for rows, p in zip(self.rows, parts):
+            out[rows] = p
         return out
 
     def reset(self) -> torch.Tensor:
         """Every robot to a fresh episode; (N, O) float32 observations."""
-        obs = self._call("reset", [(np.arange(len(g)),) for g in self.groups])
+        obs = self._call("reset", [(np.arange(len(g)),) for g in self.groups], joined=True)
         return torch.from_numpy(self._merge(obs))
 
     def step(self, actions: torch.Tensor):
         """(N, A) actions -> obs (N, O), rewards (N,), dones (N,) bool, extras (module doc)."""
         a = actions.detach().cpu().numpy().astype(np.float64)
-        parts = self._call("step", [(a[g],) for g in self.groups])
-        episode = {}
-        for p in parts:
-            for key, v in p.pop("episode").items():
-                episode[key] = np.concatenate([episode.get(key, v[:0]), v])
+        parts = self._call("step", [(a[g],) for g in self.groups], joined=True)
+        episode = join([p.pop("episode") for p in parts])        # ended episodes: not per robot
         blowups = sum(p.pop("blowups") for p in parts)
         out, t = self._merge(parts), torch.from_numpy
         obs, rew, done = (t(out.pop(key)) for key in ("obs", "rewards", "dones"))
@@ -668,7 +682,7 @@ class AowEnv:
 
     def frames(self) -> np.ndarray:
         """(N, C) the current state of every robot as motion frames (FRAME_SLICES)."""
-        return self._merge(self._call("frames"))
+        return self._merge(self._call("frames", joined=True))
 
     def set_init_frames(self, task: int, frames: np.ndarray, prob: float):
         """Reference-state init: resets of `task` start from a random frame with prob."""

@@ -336,6 +336,28 @@ def test_determinism_and_worker_independence():
     assert not torch.equal(a, run(1, 4))
 
 
+def test_worker_results_are_joined_back_in_robot_order():
+    # 7 robots, <= 2 per world: 4 worlds, robot i in world i % 4; 2 workers hold worlds {0, 2}
+    # and {1, 3} and send one joined result each. In-process and in workers: the same arrays.
+    def run(workers):
+        env = make(n=7, workers=workers, robots_per_world=2, episode_s=0.1,    # 5-step episodes
+                   sit_time_s=(0.04, 0.04), sit_buffer_s=0.02)
+        out = [env.reset()]
+        gen = torch.Generator().manual_seed(1)
+        for _ in range(8):
+            obs, rew, done, ex = env.step(0.5 * torch.randn(7, 16, generator=gen))
+            out += [obs, rew, done, ex["phi_next"], ex["rew_terms"]["torque"], ex["task"],
+                    torch.sort(ex["episode"].get("length_s", torch.zeros(0))).values, torch.tensor(ex["blowups"])]
+        frames = env.frames()
+        env.close()
+        return out, frames
+    (a, fa), (b, fb) = run(0), run(2)
+    assert len(a) == len(b) and all(torch.equal(x, y) for x, y in zip(a, b))
+    np.testing.assert_array_equal(fa, fb)
+    assert a[6].tolist() == np.repeat([0, 1, 2], env_aow.task_counts(7, (1, 1, 1))).tolist()
+    assert sum(len(x) for x in a[7::8]) >= 7                         # every robot ended an episode
+
+
 def test_clear_errors():
     with pytest.raises(ValueError, match="task_weights"):
         make(n=3, weights=(1, 1))
