@@ -289,7 +289,7 @@ class World:
         self.q, self.qd, self.wheel_w = f0((n, 16)), f0((n, 16)), f0((n, 4, 3))
         self.ground = f0((n, 17), bool)
         # banks: task -> (frames, prob); CPU seconds (thread_time) in stepSimulation, in step
-        self.banks, self.sim_time, self.busy_time = {}, 0.0, 0.0
+        self.banks, self.sim_time, self.busy_time, self.pd_time, self.read_time = {}, 0.0, 0.0, 0.0, 0.0
 
     def _read(self, idx, contacts=True):
         """Bullet -> numpy for robots idx: base pose and velocity, joints, wheels, contacts."""
@@ -479,9 +479,13 @@ class World:
         k = self.ep_step.copy()
         style, prefix, phi_t = self._style(k), k < self.prefix, self.phi.copy()      # phi(s_t)
         self._pushes()
+        t_pd = time.thread_time()
         self._physics(a)
+        t_read = time.thread_time()
+        self.pd_time += t_read - t_pd                  # minus sim_time: the PD loop's own cost
         self.last_a = a
         self._read(range(self.n))
+        self.read_time += time.thread_time() - t_read
         # a blown-up simulation: NaN or absurd numbers (Bullet caps speeds at 100 m/s, rad/s)
         big = np.stack([abs(x).max(1) for x in (self.pos - self.origin, self.lin_w, self.ang_w, self.qd)], 1)
         blown = ~np.isfinite(big).all(1) | (big > [1e3, 50, 80, 95]).any(1)   # m, m/s, rad/s, rad/s
@@ -553,7 +557,8 @@ class World:
         return images
 
     def timing(self):
-        return {"sim_s": self.sim_time, "busy_s": self.busy_time}   # for `bench`
+        return {"sim_s": self.sim_time, "busy_s": self.busy_time,      # for `bench`
+                "pd_s": self.pd_time, "read_s": self.read_time}
 
     def close(self):
         pb.disconnect(self.p.cid)
@@ -719,11 +724,15 @@ def bench(sizes=(64, 256), steps=100, action_std=0.5):
         before, t0 = env._call("timing"), time.perf_counter()
         dones = sum(int(env.step(act())[2].sum()) for _ in range(steps))
         rate, after = n * steps / (time.perf_counter() - t0), env._call("timing")
-        sim, busy = ([a[key] - b[key] for a, b in zip(after, before)] for key in ("sim_s", "busy_s"))
+        sim, busy, pd, read = ([a[key] - b[key] for a, b in zip(after, before)]
+                               for key in ("sim_s", "busy_s", "pd_s", "read_s"))
         cpu_rate = n * steps / max(sum(busy[i] for i in mine) for mine in env.owner)
+        share = lambda x: sum(x) / sum(busy)                            # noqa: E731
         print(f"robots={n} workers={env.cfg.num_workers} worlds={len(env.groups)}: policy steps/s "
-              f"{rate:.0f} (CPU-time rate {cpu_rate:.0f}), step_share {sum(sim) / sum(busy):.3f}, "
-              f"dones per robot-step {dones / (n * steps):.4f}")
+              f"{rate:.0f} (CPU-time rate {cpu_rate:.0f}), step_share {share(sim):.3f}, "
+              f"dones per robot-step {dones / (n * steps):.4f}\n  worker time: stepSimulation "
+              f"{share(sim):.0%}, leg PD reads/writes {share(pd) - share(sim):.0%}, state read "
+              f"{share(read):.0%}, rewards/obs/resets {1 - share(pd) - share(read):.0%}")
         env.close()
     print(f"bench: policy_steps_per_s={rate:.1f} step_share={sum(sim) / sum(busy):.3f} robots={n} "
           f"workers={env.cfg.num_workers}")
