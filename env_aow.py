@@ -21,6 +21,8 @@ Observation (O = 63), in this order, with its scale:
 
 Rewards: each term is weight * value * dt (legged_gym, reward_dt_scale); extras["rew_terms"]:
 the weighted terms, extras["rew_masks"]: where each applies. Choices: at table1_terms, table2_terms.
+Two duck options beyond the paper, off by default: `table`, a term while the robot touches its
+table (with table_terminates off), and duck_cmd_vx, a forward command with Table I's tracking.
 Terminations: trunk or hip on the ground; thigh or shank on the ground (walk and duck); the
 duck table touched (table_terminates); a joint faster than its limit (Sec. III-C); time-out
 (flagged apart in extras["time_outs"]). extras["state"]["phase"]: -1 walking prefix, 0 before
