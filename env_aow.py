@@ -333,7 +333,9 @@ class World:
         self.alpha = alpha_angle(self.rot)
         self.base_c, self.leg_c = self.ground[:, TRUNK_COLS].any(1), self.ground[:, LEG_COLS].any(1)
         self.front_c = self.ground[:, FRONT_WHEELS + 1].any(1)       # f: a front wheel on the ground
-        self.standing = (self.alpha < STAND_ALPHA) & ~self.front_c   # s: alpha < 15 deg and not f
+        # s: alpha < 15 deg, not f, and on the hind WHEELS: a thigh or shank on the ground is
+        # kneeling (a stand-up policy found it: base 0.36 m high, and no way to sit from there)
+        self.standing = (self.alpha < STAND_ALPHA) & ~self.front_c & ~self.leg_c
         self.phi = phi(self.height, self.quat, self.lin_b, self.ang_b, self.q, self.qd, self.wheel_b)
 
     def _style(self, k):
