@@ -241,6 +241,25 @@ def test_table_contact_term_without_termination():
     env.close()
 
 
+def test_standing_means_on_the_hind_wheels_only():
+    env = make(n=1, weights=(0, 0, 1))
+    env.reset()
+    (w,) = env.worlds
+    # base x axis straight up: a -90 deg turn about y, quaternion (0, -sin 45, 0, cos 45)
+    w.quat[0] = [0.0, -math.sqrt(0.5), 0.0, math.sqrt(0.5)]
+    # ground columns: 0 base, 1 + joint index for that joint's child link
+    lh_wheel, rh_wheel, lh_thigh, lf_wheel = 1 + 11, 1 + 15, 1 + 9, 1 + 3
+    for touching, standing in (([lh_wheel, rh_wheel], True),               # on the hind wheels
+                               ([lh_wheel, rh_wheel, lh_thigh], False),    # kneeling on a thigh
+                               ([lh_wheel, rh_wheel, lf_wheel], False)):   # a front wheel down (f)
+        w.ground[0] = False
+        w.ground[0, touching] = True
+        w._derive()
+        assert w.alpha[0] == pytest.approx(0.0, abs=1e-6)
+        assert bool(w.standing[0]) == standing, touching
+    env.close()
+
+
 def test_sit_buffer_gives_zero_task_reward_and_switches_the_style():
     env = make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_s=0.3, episode_s=2.0)
     env.reset()
