@@ -68,7 +68,7 @@ class TrainConfig:
     run_name: str = opt("paper", "results go to runs/<run_name>/")
     seed: int = opt(1, "seeds torch, numpy, python and the simulation")
     device: str = opt("cpu", "device of the networks; the simulation always runs on CPU workers")
-    iterations: int = opt(1000, "PPO iterations (Alg. 1 outer loop); ~70 min on 2 cores (measured)")
+    iterations: int = opt(1000, "PPO iterations (Alg. 1 outer loop); 1000: 41-47 min on 2 cores (measured)")
     num_envs: int = opt(256, "robots simulated in parallel (the paper: 4096 on a GPU)")
     task_weights: tuple = opt((1.0, 1.0, 5.0), "robots per task walk, duck, stand-up (Sec. III)")
     save_every: int = opt(50, "checkpoint every K iterations (and at the end)")
