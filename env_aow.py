@@ -118,7 +118,8 @@ class EnvConfig:
     reset_joint_noise: float = 0.1          # U(+-) rad on the leg joints around q0 (chosen)
     reset_vel_noise: float = 0.1            # U(+-) m/s, rad/s on the base velocity (chosen)
     # Table I / II, and `table` (not in the paper, 0 here): 1 while a duck robot touches its
-    # table, for training with table_terminates off (multiamp.py CPU_ENV). dof_acc -1e-4 dominates early: -0.52 per step at random actions of std 0.3
+    # table, for training with table_terminates off (multiamp.py CPU_ENV). dof_acc -1e-4
+    # dominates early: -0.52 per step at random actions of std 0.3
     # against +0.03 for a perfect lin_vel (measured here; legged_gym uses -2.5e-7)
     weights: dict = field(default_factory=lambda: dict(     # in the order of TERMS
         torque=-1e-4, dof_vel=-1e-4, dof_acc=-1e-4, lin_vel=1.5, ang_vel=1.5, duck=2.0, table=0.0,
@@ -468,7 +469,8 @@ class World:
         walk, nav, after = (t == 0) | prefix, stand & self.standing, sit & ~buffer
         walk |= (t == 1) & (cfg.duck_cmd_vx > 0)                    # duck robots track theirs
         masks = {"torque": ~buffer, "dof_vel": ~buffer, "dof_acc": ~buffer, "lin_vel": walk,
-                 "ang_vel": walk, "duck": (t == 1) & ~prefix, "table": (t == 1) & ~prefix, "track_lin": nav, "track_ang": nav,
+                 "ang_vel": walk, "duck": (t == 1) & ~prefix, "table": (t == 1) & ~prefix,
+                 "track_lin": nav, "track_ang": nav,
                  **dict.fromkeys(("alpha", "height", "feet", "wheels", "shoulder", "stand_pose"), stand),
                  **dict.fromkeys(("un_stand", "sit_down", "sit_dof_vel", "sit_dof_pos"), after)}
         scale = self.dt if cfg.reward_dt_scale else 1.0
