@@ -81,6 +81,11 @@ class DiscConfig:
     """Normalised inputs are clipped to +-this. AMP_for_hardware Normalizer (clip_obs 10)."""
     normalizer_eps: float = 1e-4
     """std = sqrt(var + eps). AMP_for_hardware Normalizer (epsilon 1e-4)."""
+    input_noise: float = 0.0
+    """Std of Gaussian "instance noise" added to the NORMALISED descriptors of both sources
+    while D is trained (never when it scores the policy). 0: the paper. Noise blurs tiny
+    differences a discriminator could otherwise separate perfectly (for example legs held
+    still in the data against any exploration noise), so D stays graded instead of flat."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -122,9 +127,10 @@ def gradient_penalty(disc: "StyleDiscriminator", d_norm: torch.Tensor) -> torch.
 
 
 def discriminator_loss(disc: "StyleDiscriminator", d_data: torch.Tensor,
-                       d_policy: torch.Tensor, w_gp: float = 10.0
+                       d_policy: torch.Tensor, w_gp: float = 10.0, noise: float = 0.0
                        ) -> tuple[torch.Tensor, dict[str, float]]:
-    """Eq. 1 on RAW descriptors d_data ~ M^i, (K, 2P), and d_policy ~ B^i, (K, 2P).
+    """Eq. 1 on RAW descriptors d_data ~ M^i, (K, 2P), and d_policy ~ B^i, (K, 2P);
+    noise > 0 adds N(0, noise^2) to both after normalising (DiscConfig.input_noise).
 
     Returns the loss (differentiable w.r.t. disc's weights) and plain-float diagnostics:
     loss, grad_pen (E||grad D||^2, before the w_gp/2 factor), d_data and d_policy (mean D
@@ -132,6 +138,9 @@ def discriminator_loss(disc: "StyleDiscriminator", d_data: torch.Tensor,
     """
     x_data = disc.normalize(d_data)  # (K, 2P)
     x_policy = disc.normalize(d_policy)  # (K, 2P)
+    if noise > 0:  # instance noise, from torch's global generator (seeded by the caller)
+        x_data = x_data + noise * torch.randn_like(x_data)
+        x_policy = x_policy + noise * torch.randn_like(x_policy)
     D_data = disc.logits(x_data)  # (K,)
     D_policy = disc.logits(x_policy)  # (K,)
     grad_pen = gradient_penalty(disc, x_data)
@@ -342,7 +351,7 @@ class MultiStyleDiscriminators:
                 # step, so the very first step already sees sensibly scaled inputs
                 disc.normalizer.update(torch.cat([d_data, d_policy]))  # (2K, 2P)
                 # update D^d according to Eq. 1
-                loss, diag = discriminator_loss(disc, d_data, d_policy, cfg.w_gp)
+                loss, diag = discriminator_loss(disc, d_data, d_policy, cfg.w_gp, cfg.input_noise)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

@@ -125,6 +125,11 @@ def _experiment(weights, iterations=1000):
         # saturate D less than 20 at 1e-3 (measured: d_policy -0.94 vs -0.99 after 150 it.)
         cfg.disc.hidden, cfg.disc.n_updates, cfg.disc.learning_rate = (512, 256), 2, 1e-4
         cfg.disc.buffer_capacity = 50_000
+        # instance noise 1.0 on D's normalised inputs: the walk clips hold the legs still
+        # (leg qd std 0.016 rad/s), so without it D told any exploring policy apart at once
+        # and scored every transition -1: a flat style reward (measured, walk_only, 64
+        # robots, 150 it.: D(policy) -0.93 -> -0.13, leg pose gap to the data 0.11 -> 0.05 rad)
+        cfg.disc.input_noise = 1.0
         # task terms are weight x dt (legged_gym); the style reward gets the same footing:
         # weight 2 x dt, so a perfect style (D = 1) is worth 2 x 0.02 x 1.31 = 0.05 a step
         cfg.disc.style_weight = 2.0 * env_aow.AowEnv.DT
