@@ -111,6 +111,35 @@ def test_eq1_loss_and_its_gradient_on_a_linear_discriminator_by_hand():
     assert disc.head.bias.grad.item() == pytest.approx(2.0)
 
 
+def test_instance_noise_adds_its_expected_variance_to_eq1_and_never_touches_the_reward():
+    # Linear D on the normalised input: D(x + n) = w.x + b + w.n, and w.n ~ N(0, s^2 ||w||^2).
+    # E[(D + w.n -/+ 1)^2] = (D -/+ 1)^2 + s^2 ||w||^2 on each source, so with s = 0.5,
+    # w = (3, 4): each mean grows by 0.25 * 25 = 6.25, the loss by 12.5: 127.5 -> 140.0.
+    # The penalty is unchanged (grad D = w everywhere). K = 400,000 noisy samples per source:
+    # the standard error of each mean is ~ sqrt(2 * 6.25^2 / K) ~ 0.014.
+    disc = linear_disc([3.0, 4.0], 0.5, var=4.0)
+    zeros = torch.zeros(400_000, 2)
+    torch.manual_seed(0)
+    loss, diag = discriminator_loss(disc, zeros, zeros, w_gp=10.0, noise=0.5)
+    assert loss.item() == pytest.approx(140.0, abs=0.1)
+    assert diag["grad_pen"] == pytest.approx(25.0, rel=1e-6)
+    # noise 0: the exact loss of Eq. 1, and torch's generator is not drawn from
+    state = torch.get_rng_state()
+    loss0, _ = discriminator_loss(disc, zeros[:3], zeros[:3], w_gp=10.0, noise=0.0)
+    assert loss0.item() == pytest.approx(127.5, rel=1e-6)
+    assert torch.equal(state, torch.get_rng_state())
+    # the style reward scores the clean descriptor: the same with and without input_noise
+    P = 3
+    phi, phi_next = gaussian_sampler(P, seed=5)(16)
+    style, sw = torch.zeros(16, dtype=torch.long), no_switch(16)
+    rewards = []
+    for noise in (0.0, 1.0):
+        torch.manual_seed(0)
+        m = MultiStyleDiscriminators(["walk"], [gaussian_sampler(P)], P, DiscConfig(hidden=(8,), input_noise=noise))
+        rewards.append(m.reward(phi, phi_next, style, sw))
+    torch.testing.assert_close(rewards[0], rewards[1])
+
+
 def test_gradient_penalty_matches_central_finite_differences():
     torch.manual_seed(0)
     P, K, h = 3, 6, 1e-6
