@@ -23,6 +23,10 @@ Two choices that differ from a public AMP implementation (AMP_for_hardware), on 
     normalised data), and the normaliser is fed RAW descriptors (there it is fed
     already-normalised ones).
 
+One option beyond the paper, off by default: Gaussian "instance noise" on the normalised
+descriptors while D trains (DiscConfig.input_noise), which keeps D graded when the data
+hold some columns still that a policy cannot (multiamp.py's CPU presets use it).
+
 Left out: the BCE loss of the original AMP, logit regularisation, several frames per
 descriptor (always two), preloading M^i into a buffer (M^i arrives through a sampler),
 reward scaling by dt (the caller owns the reward sum), how phi is computed (motion_data.py).

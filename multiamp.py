@@ -68,7 +68,8 @@ class TrainConfig:
     run_name: str = opt("paper", "results go to runs/<run_name>/")
     seed: int = opt(1, "seeds torch, numpy, python and the simulation")
     device: str = opt("cpu", "device of the networks; the simulation always runs on CPU workers")
-    iterations: int = opt(1000, "PPO iterations (Alg. 1 outer loop); 1000: 41-47 min on 2 cores (measured)")
+    iterations: int = opt(1000, "PPO iterations (Alg. 1 outer loop); `paper` runs 1400: "
+                                "about 61 min on 2 cores (measured)")
     num_envs: int = opt(256, "robots simulated in parallel (the paper: 4096 on a GPU)")
     task_weights: tuple = opt((1.0, 1.0, 5.0), "robots per task walk, duck, stand-up (Sec. III)")
     save_every: int = opt(50, "checkpoint every K iterations (and at the end)")
@@ -151,14 +152,20 @@ def _smoke() -> TrainConfig:
     return cfg
 
 
+# `paper`: 1400 iterations. At 1000 the stand-up was still being learned (2.1 -> 3.3 s
+# standing per evaluation episode, sit-down success 52 % -> 100 % over the last 400; README)
+PAPER_ITERATIONS = 1400
+
+
 def _no_sit_prior() -> TrainConfig:
     """`paper` with a data-free sit-down: the baseline of Sec. III-B's gentle sit-down."""
-    cfg = _experiment((1.0, 1.0, 5.0))()
+    cfg = _experiment((1.0, 1.0, 5.0), PAPER_ITERATIONS)()
     del cfg.clips["sit"]
     return cfg
 
 
-PRESETS = {"paper": _experiment((1.0, 1.0, 5.0)), "no_sit_prior": _no_sit_prior, "smoke": _smoke,
+PRESETS = {"paper": _experiment((1.0, 1.0, 5.0), PAPER_ITERATIONS), "no_sit_prior": _no_sit_prior,
+           "smoke": _smoke,
            # the six configurations of Sec. III (task weights walk, duck, stand-up)
            "standup_only": _experiment((0.0, 0.0, 1.0)), "duck_only": _experiment((0.0, 1.0, 0.0)),
            "walk_only": _experiment((1.0, 0.0, 0.0)), "walk_standup": _experiment((1.0, 0.0, 5.0)),
@@ -544,7 +551,9 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
             touched = (s["table_contact"] & alive).any(0)
             reached = ((s["goal_dx"] <= 0.0) & alive).any(0)
             table[name] = {"success_rate": float((reached & ~touched & ~fell).mean()),
-                           "touched_table": float(touched.mean()), "fall_rate": float(fell.mean())}
+                           "touched_table": float(touched.mean()), "fall_rate": float(fell.mean()),
+                           # how deep it crouched: the lowest base height, mean over robots
+                           "lowest_base_m": float(np.where(alive, s["base_height"], np.inf).min(0).mean())}
     if weight["standup"] > 0:
         # the sit command at 5 s for every robot, so a 2 s walk still leaves 3 s to stand
         for name, prefix in (("standup", 0.0), ("switch_walk_to_stand", 2.0)):

@@ -135,7 +135,8 @@ def test_instance_noise_adds_its_expected_variance_to_eq1_and_never_touches_the_
     rewards = []
     for noise in (0.0, 1.0):
         torch.manual_seed(0)
-        m = MultiStyleDiscriminators(["walk"], [gaussian_sampler(P)], P, DiscConfig(hidden=(8,), input_noise=noise))
+        cfg = DiscConfig(hidden=(8,), input_noise=noise)
+        m = MultiStyleDiscriminators(["walk"], [gaussian_sampler(P)], P, cfg)
         rewards.append(m.reward(phi, phi_next, style, sw))
     torch.testing.assert_close(rewards[0], rewards[1])
 

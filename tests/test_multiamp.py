@@ -233,6 +233,8 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
     for skill in ("walk", "duck", "standup", "sitdown", "switch_walk_to_duck"):
         assert skill in table and skill in out, skill
     assert 0.0 <= table["walk"]["fall_rate"] <= 1.0
+    # the lowest base height of a duck episode: above the ground, below the 2 m drop height
+    assert 0.0 < table["duck"]["lowest_base_m"] < 2.0
 
     run_cli("play", "--runs-dir", runs, "--run-name", "s")
     gif = run_dir / "play.gif"
