@@ -129,7 +129,7 @@ def _experiment(weights, iterations=1000):
         # instance noise 1.0 on D's normalised inputs: the walk clips hold the legs still
         # (leg qd std 0.016 rad/s), so without it D told any exploring policy apart at once
         # and scored every transition -1: a flat style reward (measured, walk_only, 64
-        # robots, 150 it.: D(policy) -0.93 -> -0.13, leg pose gap to the data 0.11 -> 0.05 rad)
+        # robots, 150 it.: disc/walk/d_policy -0.96 without, -0.59 with it; README)
         cfg.disc.input_noise = 1.0
         # task terms are weight x dt (legged_gym); the style reward gets the same footing:
         # weight 2 x dt, so a perfect style (D = 1) is worth 2 x 0.02 x 1.31 = 0.05 a step
@@ -154,18 +154,17 @@ def _smoke() -> TrainConfig:
 
 # `paper`: 1400 iterations. At 1000 the stand-up was still being learned (2.1 -> 3.3 s
 # standing per evaluation episode, sit-down success 52 % -> 100 % over the last 400; README)
-PAPER_ITERATIONS = 1400
+_paper = _experiment((1.0, 1.0, 5.0), iterations=1400)
 
 
 def _no_sit_prior() -> TrainConfig:
     """`paper` with a data-free sit-down: the baseline of Sec. III-B's gentle sit-down."""
-    cfg = _experiment((1.0, 1.0, 5.0), PAPER_ITERATIONS)()
+    cfg = _paper()
     del cfg.clips["sit"]
     return cfg
 
 
-PRESETS = {"paper": _experiment((1.0, 1.0, 5.0), PAPER_ITERATIONS), "no_sit_prior": _no_sit_prior,
-           "smoke": _smoke,
+PRESETS = {"paper": _paper, "no_sit_prior": _no_sit_prior, "smoke": _smoke,
            # the six configurations of Sec. III (task weights walk, duck, stand-up)
            "standup_only": _experiment((0.0, 0.0, 1.0)), "duck_only": _experiment((0.0, 1.0, 0.0)),
            "walk_only": _experiment((1.0, 0.0, 0.0)), "walk_standup": _experiment((1.0, 0.0, 5.0)),
@@ -553,7 +552,8 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
             table[name] = {"success_rate": float((reached & ~touched & ~fell).mean()),
                            "touched_table": float(touched.mean()), "fall_rate": float(fell.mean()),
                            # how deep it crouched: the lowest base height, mean over robots
-                           "lowest_base_m": float(np.where(alive, s["base_height"], np.inf).min(0).mean())}
+                           "lowest_base_m": float(np.where(alive, s["base_height"], np.inf)
+                                                  .min(0).mean())}
     if weight["standup"] > 0:
         # the sit command at 5 s for every robot, so a 2 s walk still leaves 3 s to stand
         for name, prefix in (("standup", 0.0), ("switch_walk_to_stand", 2.0)):
