@@ -131,9 +131,12 @@ def _experiment(weights, iterations=1000):
         # and scored every transition -1: a flat style reward (measured, walk_only, 64
         # robots, 150 it.: disc/walk/d_policy -0.96 without, -0.59 with it; README)
         cfg.disc.input_noise = 1.0
-        # task terms are weight x dt (legged_gym); the style reward gets the same footing:
-        # weight 2 x dt, so a perfect style (D = 1) is worth 2 x 0.02 x 1.31 = 0.05 a step
-        cfg.disc.style_weight = 2.0 * env_aow.AowEnv.DT
+        # task terms are weight x dt (legged_gym); the style reward gets the same footing,
+        # weight 1 x dt: the paper's unweighted r_task + r_style, a perfect style (D = 1)
+        # worth 0.02 x 1.31 = 0.026 a step. 2 x dt pulled the walk towards the clips' few
+        # straight speeds: 0.238 m/s tracking error after 1400 it., 0.107 after 100 more
+        # at 1 x dt (measured; README "What make train reached")
+        cfg.disc.style_weight = 1.0 * env_aow.AowEnv.DT
         cfg.env = {**CPU_ENV, "weights": {**env_aow.EnvConfig().weights, **CPU_PENALTIES}}
         if weights[0] == 0:            # single-skill baselines: no walking before the task
             cfg.env["walk_prefix_s"] = (0.0, 0.0)
