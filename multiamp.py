@@ -72,6 +72,8 @@ class TrainConfig:
                                 "about 61 min on 2 cores (measured)")
     num_envs: int = opt(256, "robots simulated in parallel (the paper: 4096 on a GPU)")
     task_weights: tuple = opt((1.0, 1.0, 5.0), "robots per task walk, duck, stand-up (Sec. III)")
+    late_style_weight: tuple = opt((), "(i, w): from iteration i on, the style reward weight is w "
+                                       "instead of disc.style_weight; (): no change")
     save_every: int = opt(50, "checkpoint every K iterations (and at the end)")
     standup_rsi: float = opt(0.25, "share of stand-up episodes that start standing, from the "
                                    "standing frames of data/standup.json (0: the paper's setup)")
@@ -131,12 +133,11 @@ def _experiment(weights, iterations=1000):
         # and scored every transition -1: a flat style reward (measured, walk_only, 64
         # robots, 150 it.: disc/walk/d_policy -0.96 without, -0.59 with it; README)
         cfg.disc.input_noise = 1.0
-        # task terms are weight x dt (legged_gym); the style reward gets the same footing,
-        # weight 1 x dt: the paper's unweighted r_task + r_style, a perfect style (D = 1)
-        # worth 0.02 x 1.31 = 0.026 a step. 2 x dt pulled the walk towards the clips' few
-        # straight speeds: 0.238 m/s tracking error after 1400 it., 0.107 after 100 more
-        # at 1 x dt (measured; README "What make train reached")
-        cfg.disc.style_weight = 1.0 * env_aow.AowEnv.DT
+        # task terms are weight x dt (legged_gym); the style reward gets the same footing:
+        # weight 2 x dt, so a perfect style (D = 1) is worth 2 x 0.02 x 1.31 = 0.05 a step
+        # (1 x dt from the start, the paper's unweighted sum: walk 0.303 m/s, stand-up 78 %;
+        # measured, README)
+        cfg.disc.style_weight = 2.0 * env_aow.AowEnv.DT
         cfg.env = {**CPU_ENV, "weights": {**env_aow.EnvConfig().weights, **CPU_PENALTIES}}
         if weights[0] == 0:            # single-skill baselines: no walking before the task
             cfg.env["walk_prefix_s"] = (0.0, 0.0)
@@ -156,7 +157,9 @@ def _smoke() -> TrainConfig:
 
 
 # `paper`: 1400 iterations. At 1000 the stand-up was still being learned (2.1 -> 3.3 s
-# standing per evaluation episode, sit-down success 52 % -> 100 % over the last 400; README)
+# standing per evaluation episode, sit-down success 52 % -> 100 % over the last 400; README).
+# (`late_style_weight` lowering the style weight for a last stretch was tried: once all
+# targets, once the walk under 0.2 m/s but the stand-up down to 56 %; not the default, README)
 _paper = _experiment((1.0, 1.0, 5.0), iterations=1400)
 
 
@@ -179,6 +182,14 @@ class ConfigError(ValueError):
 
 
 # ======================================== Algorithm 1
+def style_weight_at(cfg: TrainConfig, it: int) -> float:
+    """The style reward weight of iteration it (0-based): disc.style_weight, or the second
+    entry of late_style_weight from its iteration on."""
+    if cfg.late_style_weight and it >= cfg.late_style_weight[0]:
+        return float(cfg.late_style_weight[1])
+    return cfg.disc.style_weight
+
+
 def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = False,
           progress: bool = True):
     """Train `env` with Multi-AMP. samplers[i](K) -> (phi_s, phi_s') from M^i, or None (data-free).
@@ -194,7 +205,8 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     # Alg. 1 lines 1-2, 5: initialise the policy pi, the value function V and R (PPO's roll-out storage)
     agent = PPO(env.num_obs, env.num_actions, env.num_envs, cfg.ppo, device)
     # Alg. 1 lines 3-4: n style buffers B^i and n discriminators D^i; none for a data-free style (II-D)
-    discs = MultiStyleDiscriminators(names, samplers, env.phi_dim, cfg.disc, device)
+    disc_cfg = replace(cfg.disc)         # its style_weight follows cfg.late_style_weight
+    discs = MultiStyleDiscriminators(names, samplers, env.phi_dim, disc_cfg, device)
     ckpt_path = run_dir / "checkpoint.pt"
     start = load_checkpoint(ckpt_path, agent, discs, samplers) if resume else 0
     logger = Logger(run_dir, keep_until=start if resume else None)
@@ -207,6 +219,7 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
         # Alg. 1 line 6: while not done
         for it in range(start, cfg.iterations):
             t0, stats = time.time(), RolloutStats(names)
+            disc_cfg.style_weight = style_weight_at(cfg, it)
             # Alg. 1 lines 7-18: roll out every robot for T steps with pi
             for _ in range(cfg.ppo.num_steps):
                 with torch.no_grad():
@@ -525,6 +538,10 @@ def standup_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float):
     return stand, sit
 
 
+def mean_or_nan(x: np.ndarray) -> float:
+    return float(x.mean()) if x.size else float("nan")
+
+
 def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
     """The skills table of the README, written to <run>/eval.json beside the checkpoint."""
     from env_aow import AowEnv
@@ -544,9 +561,13 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
         (s, alive, fell), dt = episodes_of("walk")
         settled = alive.copy()
         settled[: int(1.0 / dt)] = False            # the first second starts from rest
+        back = s["command"][..., 0] < 0                      # (T, N) commanded backwards
         table["walk"] = {"lin_vel_error_m_s": float(s["lin_vel_error"][settled].mean()),
                          "ang_vel_error_rad_s": float(s["ang_vel_error"][settled].mean()),
-                         "fall_rate": float(fell.mean())}
+                         "fall_rate": float(fell.mean()),
+                         # the same error split by the sign of the commanded vx
+                         "lin_vel_error_forward_m_s": mean_or_nan(s["lin_vel_error"][settled & ~back]),
+                         "lin_vel_error_backward_m_s": mean_or_nan(s["lin_vel_error"][settled & back])}
     if weight["duck"] > 0:
         for name, prefix in (("duck", 0.0), ("switch_walk_to_duck", 2.0)):
             (s, alive, fell), dt = episodes_of("duck", walk_prefix_s=(prefix, prefix))
@@ -675,11 +696,19 @@ def config_from_args(args) -> TrainConfig:
             setattr(cfg, name, getattr(args, name))
     for item in getattr(args, "set", None) or ():
         apply_setting(cfg, item)
-    if cfg.iterations < 1 or cfg.num_envs < 1 or cfg.save_every < 1:
-        raise ConfigError("iterations, num_envs and save_every must be >= 1")
+    check_settings(cfg)
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"--device {cfg.device}: no CUDA device here; use --device cpu")
     return cfg
+
+
+def check_settings(cfg: TrainConfig) -> None:
+    if cfg.iterations < 1 or cfg.num_envs < 1 or cfg.save_every < 1:
+        raise ConfigError("iterations, num_envs and save_every must be >= 1")
+    late = cfg.late_style_weight
+    if late and not (len(late) == 2 and all(isinstance(x, (int, float)) for x in late)
+                     and late[0] >= 0 and late[1] >= 0):
+        raise ConfigError(f"late_style_weight {late!r}: expected [iteration >= 0, weight >= 0] or []")
 
 
 def train_command(args) -> int:
@@ -693,10 +722,18 @@ def train_command(args) -> int:
             if getattr(args, name) is not None and getattr(args, name) != getattr(saved, name):
                 raise ConfigError(f"--resume: {name} is {getattr(saved, name)!r} in {run_dir}; "
                                   f"it cannot change mid-run")
-        if args.set:
-            raise ConfigError("--resume continues the saved settings; --set needs a new run")
         cfg = replace(saved, **{n: getattr(args, n) for n in ("iterations", "device", "save_every")
                                 if getattr(args, n) is not None})      # these may change
+        # --set on --resume: a change from the saved iteration on (fine-tuning), said aloud
+        # and recorded in config.json; every other setting stays as saved
+        for item in args.set or ():
+            apply_setting(cfg, item)
+            print(f"multiamp: --resume with --set {item}", file=sys.stderr)
+        for name in ("num_envs", "seed", "preset"):
+            if getattr(cfg, name) != getattr(saved, name):
+                raise ConfigError(f"--resume: {name} is {getattr(saved, name)!r} in {run_dir}; "
+                                  f"it cannot change mid-run")
+        check_settings(cfg)
     elif (run_dir / "checkpoint.pt").exists() and not args.overwrite:
         raise ConfigError(f"{run_dir} already holds a run: continue it with --resume, "
                           f"or start over with --overwrite or another --run-name")

@@ -222,9 +222,10 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
                            "--runs-dir", runs, "--run-name", "s"], capture_output=True,
                           text=True, cwd=Path(multiamp.__file__).parent)
     assert proc.returncode == 2 and "--resume" in proc.stderr
-    # ... and --resume continues at iteration 4
+    # ... and --resume continues at iteration 4, with a --set change recorded in config.json
     run_cli("train", "--preset", "smoke", "--runs-dir", runs, "--run-name", "s", "--resume",
-            "--iterations", "4", "--no-eval")
+            "--iterations", "4", "--no-eval", "--set", "late_style_weight=[3, 0.5]")
+    assert json.loads((run_dir / "config.json").read_text())["late_style_weight"] == [3, 0.5]
     with open(run_dir / "metrics.csv") as f:
         assert [float(r["iteration"]) for r in csv.DictReader(f)] == [1, 2, 3, 4]
 
@@ -233,6 +234,12 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
     for skill in ("walk", "duck", "standup", "sitdown", "switch_walk_to_duck"):
         assert skill in table and skill in out, skill
     assert 0.0 <= table["walk"]["fall_rate"] <= 1.0
+    # the forward/backward split averages back to the whole: min <= total <= max (or NaN
+    # where one side had no robot-steps)
+    walk = table["walk"]
+    parts = [v for v in (walk["lin_vel_error_forward_m_s"], walk["lin_vel_error_backward_m_s"])
+             if v == v]
+    assert parts and min(parts) - 1e-6 <= walk["lin_vel_error_m_s"] <= max(parts) + 1e-6
     # the lowest base height of a duck episode: above the ground, below the 2 m drop height
     assert 0.0 < table["duck"]["lowest_base_m"] < 2.0
 
@@ -294,3 +301,22 @@ def test_standup_metrics_on_hand_made_records():
     assert sit["success_rate"] == pytest.approx(1 / 2)          # robot 0 of the two that stood
     assert sit["peak_vertical_speed_m_s"] == pytest.approx(0.8)  # max |vz| over t = 2..12
     assert sit["peak_knee_torque_Nm"] == pytest.approx(30.0)
+
+
+def test_late_style_weight_changes_the_style_reward_from_its_iteration_on(tmp_path):
+    torch.set_num_threads(1)
+    cfg = small_config(iterations=3)
+    # style_weight_at counts iterations from 0: (2, 0.0) means the third iteration on
+    cfg.late_style_weight = (2, 0.0)
+    assert [multiamp.style_weight_at(cfg, it) for it in (0, 1, 2, 5)] == \
+        [cfg.disc.style_weight] * 2 + [0.0, 0.0]
+    multiamp.learn(PointMassEnv(16), [motion_sampler(0), None], cfg, tmp_path, progress=False)
+    with open(tmp_path / "metrics.csv") as f:
+        given = [float(r["style/circle/rollout_reward"]) for r in csv.DictReader(f)]
+    # softplus(D) > 0 for any D, so weight > 0 pays a positive style reward, weight 0 none
+    assert given[0] > 0 and given[1] > 0 and given[2] == 0.0, given
+    assert cfg.disc.style_weight == small_config(1).disc.style_weight   # the config is untouched
+    for bad in ((1,), (-1, 0.5), (3, -0.1)):
+        cfg.late_style_weight = bad
+        with pytest.raises(multiamp.ConfigError, match="late_style_weight"):
+            multiamp.check_settings(cfg)
