@@ -761,7 +761,8 @@ def main(argv=None) -> int:
                        help=f"{f.metadata['help']} (default: the preset's; {f.default!r} in `paper`)")
     t.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="any other setting, repeatable: env.table_terminates=false, ppo.learning_rate=3e-4")
-    t.add_argument("--resume", action="store_true", help="continue runs/<run-name> where it stopped")
+    t.add_argument("--resume", action="store_true", help="continue runs/<run-name> where it stopped (with --set: "
+                                                           "that setting changed from here on)")
     t.add_argument("--overwrite", action="store_true", help="start over in an existing run folder")
     t.add_argument("--no-eval", action="store_true", help="skip the evaluation at the end")
     t.add_argument("--eval-robots", type=int, default=32, help="robots per skill in the evaluation")
