@@ -158,8 +158,8 @@ def _smoke() -> TrainConfig:
 
 # `paper`: 1400 iterations. At 1000 the stand-up was still being learned (2.1 -> 3.3 s
 # standing per evaluation episode, sit-down success 52 % -> 100 % over the last 400; README).
-# (`late_style_weight` lowering the style weight for a last stretch was tried: once all
-# targets, once the walk under 0.2 m/s but the stand-up down to 56 %; not the default, README)
+# (`late_style_weight`, half the style weight for 100 more iterations, was tried three
+# times: walk 0.107-0.208 m/s, stand-up 47-100 %; not reliable, so not the default; README)
 _paper = _experiment((1.0, 1.0, 5.0), iterations=1400)
 
 
