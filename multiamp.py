@@ -718,18 +718,15 @@ def train_command(args) -> int:
         if not (run_dir / "checkpoint.pt").exists():
             raise ConfigError(f"--resume: no checkpoint at {run_dir / 'checkpoint.pt'}")
         _, saved = load_agent(run_dir / "checkpoint.pt")
-        for name in ("num_envs", "seed", "preset"):      # these cannot change mid-run
-            if getattr(args, name) is not None and getattr(args, name) != getattr(saved, name):
-                raise ConfigError(f"--resume: {name} is {getattr(saved, name)!r} in {run_dir}; "
-                                  f"it cannot change mid-run")
-        cfg = replace(saved, **{n: getattr(args, n) for n in ("iterations", "device", "save_every")
-                                if getattr(args, n) is not None})      # these may change
-        # --set on --resume: a change from the saved iteration on (fine-tuning), said aloud
-        # and recorded in config.json; every other setting stays as saved
+        # the saved settings, with the command line's on top: --iterations, --device and
+        # --save-every may change; --set changes a setting from the saved iteration on
+        # (fine-tuning), said aloud and recorded in config.json
+        cfg = replace(saved, **{n: getattr(args, n) for n in CLI_FIELDS
+                                if n != "run_name" and getattr(args, n) is not None})
         for item in args.set or ():
             apply_setting(cfg, item)
             print(f"multiamp: --resume with --set {item}", file=sys.stderr)
-        for name in ("num_envs", "seed", "preset"):
+        for name in ("num_envs", "seed", "preset"):      # these cannot change mid-run
             if getattr(cfg, name) != getattr(saved, name):
                 raise ConfigError(f"--resume: {name} is {getattr(saved, name)!r} in {run_dir}; "
                                   f"it cannot change mid-run")

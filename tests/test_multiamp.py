@@ -222,6 +222,12 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
                            "--runs-dir", runs, "--run-name", "s"], capture_output=True,
                           text=True, cwd=Path(multiamp.__file__).parent)
     assert proc.returncode == 2 and "--resume" in proc.stderr
+    # ... and --resume refuses a change of the robot count, by flag or by --set
+    for change in (["--num-envs", "9"], ["--set", "num_envs=9"]):
+        proc = subprocess.run([sys.executable, "multiamp.py", "train", "--preset", "smoke",
+                               "--runs-dir", runs, "--run-name", "s", "--resume", *change],
+                              capture_output=True, text=True, cwd=Path(multiamp.__file__).parent)
+        assert proc.returncode == 2 and "num_envs is 8" in proc.stderr, (change, proc.stderr[-500:])
     # ... and --resume continues at iteration 4, with a --set change recorded in config.json
     run_cli("train", "--preset", "smoke", "--runs-dir", runs, "--run-name", "s", "--resume",
             "--iterations", "4", "--no-eval", "--set", "late_style_weight=[3, 0.5]")
