@@ -92,6 +92,10 @@ CPU_ENV = {
     # duck and stand-up episodes start with up to 1.5 s of walking, so the policy also
     # learns the selector switches walk -> duck and walk -> stand that `eval` measures
     "walk_prefix_s": (0.0, 1.5),
+    # half the stand-up prefixes walk backwards: forward-only prefixes (and the duck's forward
+    # command) made 31 % of the walk style's steps "+0.5 m/s", and the policy drove 0.1-0.2 m/s
+    # too far forward at every backward command (measured on the 1400-iteration run, README)
+    "walk_prefix_back": 0.5,
     # Touching the duck table ends nothing: the robot is held at the table's edge and pays
     # the `table` term below while it touches, until it finds the crouch that gets it under.
     # Ending the episode on contact taught it to stop short of the table instead (measured,
@@ -581,7 +585,8 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
     if weight["standup"] > 0:
         # the sit command at 5 s for every robot, so a 2 s walk still leaves 3 s to stand
         for name, prefix in (("standup", 0.0), ("switch_walk_to_stand", 2.0)):
-            records, dt = episodes_of("standup", walk_prefix_s=(prefix, prefix), sit_time_s=(5.0, 5.0))
+            records, dt = episodes_of("standup", walk_prefix_s=(prefix, prefix), sit_time_s=(5.0, 5.0),
+                                      walk_prefix_back=0.0)        # the switch from walking forward
             table[name], sit = standup_metrics(*records, dt)
             if name == "standup":
                 table["sitdown"] = sit
@@ -636,7 +641,7 @@ def play_command(args) -> int:
     # Robot 0 walks, then ducks under its table; robot 1 walks, stands up, drives on two
     # wheels and sits down: every selector change of the paper's showcase.
     env, agent = policy_in_env(state, cfg, num_envs=2, seed=7, task_weights=(0.0, 1.0, 1.0),
-                               walk_prefix_s=(2.0, 2.0), sit_time_s=(5.0, 5.0))
+                               walk_prefix_s=(2.0, 2.0), sit_time_s=(5.0, 5.0), walk_prefix_back=0.0)
     frames, obs = [], env.reset()
     finished = torch.zeros(env.num_envs, dtype=torch.bool)
     try:
