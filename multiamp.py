@@ -571,7 +571,9 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
                          "fall_rate": float(fell.mean()),
                          # the same error split by the sign of the commanded vx
                          "lin_vel_error_forward_m_s": mean_or_nan(s["lin_vel_error"][settled & ~back]),
-                         "lin_vel_error_backward_m_s": mean_or_nan(s["lin_vel_error"][settled & back])}
+                         "lin_vel_error_backward_m_s": mean_or_nan(s["lin_vel_error"][settled & back]),
+                         # the walk clips drive at 0.639 m (data/README.md): lower is a crouch
+                         "mean_base_height_m": float(s["base_height"][settled].mean())}
     if weight["duck"] > 0:
         for name, prefix in (("duck", 0.0), ("switch_walk_to_duck", 2.0)):
             (s, alive, fell), dt = episodes_of("duck", walk_prefix_s=(prefix, prefix))

@@ -246,6 +246,8 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
     parts = [v for v in (walk["lin_vel_error_forward_m_s"], walk["lin_vel_error_backward_m_s"])
              if v == v]
     assert parts and min(parts) - 1e-6 <= walk["lin_vel_error_m_s"] <= max(parts) + 1e-6
+    # a walking robot's mean base height: above the ground, below the 2 m drop height
+    assert 0.0 < walk["mean_base_height_m"] < 2.0
     # the lowest base height of a duck episode: above the ground, below the 2 m drop height
     assert 0.0 < table["duck"]["lowest_base_m"] < 2.0
 
