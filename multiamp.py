@@ -92,10 +92,6 @@ CPU_ENV = {
     # duck and stand-up episodes start with up to 1.5 s of walking, so the policy also
     # learns the selector switches walk -> duck and walk -> stand that `eval` measures
     "walk_prefix_s": (0.0, 1.5),
-    # half the stand-up prefixes walk backwards: forward-only prefixes (and the duck's forward
-    # command) made 31 % of the walk style's steps "+0.5 m/s", and the policy drove 0.1-0.2 m/s
-    # too far forward at every backward command (measured on the 1400-iteration run, README)
-    "walk_prefix_back": 0.5,
     # Touching the duck table ends nothing: the robot is held at the table's edge and pays
     # the `table` term below while it touches, until it finds the crouch that gets it under.
     # Ending the episode on contact taught it to stop short of the table instead (measured,

@@ -53,9 +53,8 @@ class GenSettings:
     """How the clips are made; each default names its source."""
     dt: float = 0.02
     """recording step (s): one policy step of env_aow.py (legged_gym 0.005 x 4)."""
-    walk_commands: tuple = ((-1.0, 0.0), (-0.8, 0.0), (-0.4, 0.0), (0.0, 0.0), (0.4, 0.0), (0.8, 0.0), (1.0, 0.0))
-    """(vx m/s, yaw rad/s) of the walk clips: the brief's speeds, standing still, and -1.0 so that
-    both ends of the command range (cmd_vx -1..1) have data. No yaw:
+    walk_commands: tuple = ((-0.8, 0.0), (-0.4, 0.0), (0.0, 0.0), (0.4, 0.0), (0.8, 0.0), (1.0, 0.0))
+    """(vx m/s, yaw rad/s) of the walk clips: the brief's speeds plus standing still. No yaw:
     skid steering fails on this robot (measured here, see data/README.md)."""
     walk_settle_s: float = 2.5
     """s driven before recording: the ramp (at most 1 s) plus 1.5 s for the start-up sway
