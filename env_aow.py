@@ -85,9 +85,6 @@ class EnvConfig:
     sit_buffer_s: float = 1.0               # paper Sec. III-B "predefined time" (chosen)
     walk_prefix_s: tuple = (0.0, 0.0)       # duck/stand-up episodes may start walking (off)
     walk_prefix_vx: float = 0.5             # forward command while walking the prefix
-    walk_prefix_back: float = 0.0           # share of stand-up prefixes walked backwards at
-                                            # -walk_prefix_vx (duck prefixes: always forward,
-                                            # towards the table)
     table_clearance: float = 0.62           # duck table underside; trunk top at rest 0.73 m, measured
     table_size: tuple = (0.8, 1.2, 0.05)    # x length, y width, thickness (m), chosen
     table_dist: tuple = (1.0, 1.5)          # base -> table front at reset (m), chosen
@@ -201,7 +198,6 @@ def check_config(cfg: EnvConfig) -> None:
                      (not 0 <= cfg.num_workers <= cfg.num_envs, "num_workers must be in [0, num_envs]"),
                      (w.shape == (3,) and w[2] > 0 and cfg.walk_prefix_s[1] + cfg.sit_time_s[1]
                       + cfg.sit_buffer_s >= cfg.episode_s, "walk prefix + sit time + buffer >= episode_s"),
-                     (not 0 <= cfg.walk_prefix_back <= 1, "walk_prefix_back must be in [0, 1]"),
                      (set(cfg.weights) != set(TERMS), f"weights must name exactly the terms {TERMS}")):
         if bad:
             raise ValueError(f"EnvConfig: {msg} (task_weights {cfg.task_weights}, num_envs {cfg.num_envs})")
@@ -289,7 +285,6 @@ class World:
         self.ep_step, self.sit_step, self.prefix, self.stand_steps = f0((4, n), int)
         self.stood, self.pushed, self.table_c = f0((3, n), bool)
         self.cmd_base, self.goal_x, self.table_x = f0((n, 3)), f0(n), f0((n, 2))
-        self.prefix_vx = np.full(n, cfg.walk_prefix_vx)            # this episode's prefix command
         self.last_a, self.qd_prev, self.tau = f0((3, n, 16))
         self.drive_hist, self.drive_tau = f0((cfg.actuator_latency_steps + 1, n, 12)), f0((n, 12))
         # the state as read from Bullet; ground[k, 1 + i]: link i touches the ground (0: base)
@@ -354,9 +349,7 @@ class World:
         cmd = self.cmd_base.copy()
         cmd[(self.tasks == 2) & (k >= self.sit_step)] = 0.0           # navigation ends on "sit"
         cmd[(self.tasks == 1) & (self.pos[:, 0] < self.goal_x), 0] = self.cfg.duck_cmd_vx
-        pre = k < self.prefix
-        cmd[pre] = 0.0
-        cmd[pre, 0] = self.prefix_vx[pre]
+        cmd[k < self.prefix] = (self.cfg.walk_prefix_vx, 0.0, 0.0)
         return cmd
 
     def _sample_commands(self, idx):
@@ -403,9 +396,6 @@ class World:
             pre = self.prefix[k] = int(round(r.uniform(*cfg.walk_prefix_s) / dt)) \
                 if task > 0 and not rsi else 0                       # no walking from a bank frame
             self.sit_step[k] = pre + int(round(r.uniform(*cfg.sit_time_s) / dt)) if task == 2 else 1 << 30
-            # (no draw at share 0: the random stream, and so every episode, stays as it was)
-            back = task == 2 and cfg.walk_prefix_back > 0 and r.random() < cfg.walk_prefix_back
-            self.prefix_vx[k] = -cfg.walk_prefix_vx if back else cfg.walk_prefix_vx
             if task == 1:
                 front = o[0] + r.uniform(*cfg.table_dist) + pre * dt * cfg.walk_prefix_vx
                 self.table_x[k] = front, front + cfg.table_size[0]

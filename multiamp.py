@@ -234,7 +234,7 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
                 r_style = discs.reward(phi, phi_next, style, switched)      # (N,)
                 # Alg. 1 line 16: store d_t in B^d
                 discs.store(phi, phi_next, style, switched)
-                # Sec. II: r_t = r_task + r_style (with cfg.disc.style_weight inside discs.reward)
+                # Sec. II: r_t = r_task + r_style (with style_weight_at(cfg, it) inside discs.reward)
                 r_task = r_task.to(device)
                 agent.store(obs, act, r_task + r_style, dones.to(device), extras["time_outs"].to(device))
                 stats.add(r_task, r_style, style, dones, extras)
@@ -583,8 +583,7 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
     if weight["standup"] > 0:
         # the sit command at 5 s for every robot, so a 2 s walk still leaves 3 s to stand
         for name, prefix in (("standup", 0.0), ("switch_walk_to_stand", 2.0)):
-            records, dt = episodes_of("standup", walk_prefix_s=(prefix, prefix), sit_time_s=(5.0, 5.0),
-                                      walk_prefix_back=0.0)        # the switch from walking forward
+            records, dt = episodes_of("standup", walk_prefix_s=(prefix, prefix), sit_time_s=(5.0, 5.0))
             table[name], sit = standup_metrics(*records, dt)
             if name == "standup":
                 table["sitdown"] = sit
@@ -639,7 +638,7 @@ def play_command(args) -> int:
     # Robot 0 walks, then ducks under its table; robot 1 walks, stands up, drives on two
     # wheels and sits down: every selector change of the paper's showcase.
     env, agent = policy_in_env(state, cfg, num_envs=2, seed=7, task_weights=(0.0, 1.0, 1.0),
-                               walk_prefix_s=(2.0, 2.0), sit_time_s=(5.0, 5.0), walk_prefix_back=0.0)
+                               walk_prefix_s=(2.0, 2.0), sit_time_s=(5.0, 5.0))
     frames, obs = [], env.reset()
     finished = torch.zeros(env.num_envs, dtype=torch.bool)
     try:

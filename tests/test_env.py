@@ -432,26 +432,6 @@ def test_walk_prefix_switches_from_walk_to_the_task_style():
     env.close()
 
 
-
-def test_walk_prefix_back_turns_stand_up_prefixes_around_and_never_the_ducks():
-    # all stand-up robots, share 1: every prefix commands (-0.5, 0, 0); the duck robots of the
-    # same settings keep (+0.5, 0, 0), the way to their table; share 0 leaves all at +0.5
-    for weights, share, vx in (((0, 0, 1), 1.0, -0.5), ((0, 1, 0), 1.0, 0.5), ((0, 0, 1), 0.0, 0.5)):
-        env = make(n=4, weights=weights, walk_prefix_s=(0.1, 0.1), walk_prefix_back=share)
-        obs = env.reset()
-        assert obs[:, 9].tolist() == pytest.approx([2 * vx] * 4)     # command column 9, scale 2
-        ex = env.step(zeros(env))[3]
-        np.testing.assert_allclose(ex["state"]["command"].numpy(), [[vx, 0, 0]] * 4)
-        env.close()
-    # half: a mix of both signs over 16 robots (P(all one sign) = 2 x 0.5^16, about 3e-5)
-    env = make(n=16, weights=(0, 0, 1), walk_prefix_s=(0.1, 0.1), walk_prefix_back=0.5)
-    env.reset()
-    signs = set(np.sign(env.step(zeros(env))[3]["state"]["command"][:, 0].numpy()).tolist())
-    assert signs == {-1.0, 1.0}
-    env.close()
-    with pytest.raises(ValueError, match="walk_prefix_back"):
-        make(n=3, walk_prefix_back=1.5)
-
 def test_duck_command_until_the_goal_and_its_tracking_terms():
     for vx in (0.0, 0.5):                                   # 0: the paper's duck, no command
         env = make(n=1, weights=(0, 1, 0), duck_cmd_vx=vx)
