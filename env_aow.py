@@ -27,6 +27,8 @@ Terminations: trunk or hip on the ground; thigh or shank on the ground (walk and
 duck table touched (table_terminates); a joint faster than its limit (Sec. III-C); time-out
 (flagged apart in extras["time_outs"]). extras["state"]["phase"]: -1 walking prefix, 0 before
 the first stand, 1 after it, 2 from the sit command on (walk and duck robots stay at 0).
+extras["prefix_ends"]: the last step of a walking prefix (the next one is under the task's
+selector); the training loop may end the walk's returns there (multiamp.py, cut_prefix_returns).
 
 Left out: rough terrain and its curriculum (a plane; see World._derive), the learned actuator
 network (a first-order lag with latency stands in), GPU simulation.
@@ -517,6 +519,8 @@ class World:
         self._sample_commands(np.flatnonzero(resample))
         time_out = (self.ep_step >= self.max_steps) & ~failed
         done = failed | time_out
+        # the last walking step of a prefix, the episode going on under the task's selector
+        prefix_ends = (k + 1 == self.prefix) & ~done
         # first step under a new selector (s_t reached under the old style) or a blow-up: no D scores it
         switched = ((style != self._style(k - 1)) & (k > 0)) | blown
         phase = np.where(tasks == 2, np.where(k >= self.sit_step, 2, self.stood.astype(int)), 0)
@@ -535,7 +539,7 @@ class World:
         out = {"rewards": np.sum(list(terms.values()), 0), "dones": done, "time_outs": time_out,
                "phi": phi_t, "phi_next": phi_next, "style": style.astype(np.int64), "rew_terms": terms,
                "style_switched": switched, "task": tasks.astype(np.int64), "rew_masks": masks,
-               "blowups": int(blown.sum()),
+               "prefix_ends": prefix_ends, "blowups": int(blown.sum()),
                "state": {key: np.nan_to_num(v).astype(np.float32 if v.dtype == float else v.dtype)
                          for key, v in state.items()},                     # copies, finite
                "episode": {key: v.astype(np.float32) for key, v in episode.items() if len(v)}}

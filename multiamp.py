@@ -13,8 +13,8 @@ Reinforcement Learning" (arXiv:2203.14912).
 This is the one file that wires the concept files together: env_aow.py (the robot),
 ppo.py (PPO), discriminator.py (D^i, B^i, Eq. 1-2) and motion_data.py (phi, M^i). The loop
 itself knows only the VecEnv interface (reset, step -> obs, rewards, dones, extras) plus
-extras["phi"], ["phi_next"], ["style"], ["style_switched"], ["time_outs"], so it trains the
-small test environments in tests/ as well as the wheeled ANYmal.
+extras["phi"], ["phi_next"], ["style"], ["style_switched"], ["time_outs"] (and, optional,
+["prefix_ends"]), so it trains the small test environments in tests/ as well as the wheeled ANYmal.
 
 Commands (`python multiamp.py -h`): train (a preset), eval (the skills table), play (a GIF).
 
@@ -75,6 +75,9 @@ class TrainConfig:
     late_style_weight: tuple = opt((), "(i, w): from iteration i on, the style reward weight is w "
                                        "instead of disc.style_weight; (): no change")
     save_every: int = opt(50, "checkpoint every K iterations (and at the end)")
+    cut_prefix_returns: bool = opt(True, "PPO's returns of a walking prefix end at its last step "
+                                         "(bootstrapped as a time-out, extras['prefix_ends']), so "
+                                         "the walk is not scored by the next skill's reward")
     standup_rsi: float = opt(0.25, "share of stand-up episodes that start standing, from the "
                                    "standing frames of data/standup.json (0: the paper's setup)")
     clips: dict = opt(dict(DEFAULT_CLIPS), "motion data M^i per style: glob patterns under the repo")
@@ -236,7 +239,11 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
                 discs.store(phi, phi_next, style, switched)
                 # Sec. II: r_t = r_task + r_style (with style_weight_at(cfg, it) inside discs.reward)
                 r_task = r_task.to(device)
-                agent.store(obs, act, r_task + r_style, dones.to(device), extras["time_outs"].to(device))
+                # (not in the paper) where a walking prefix hands over to the next skill, the
+                # walk's returns end, bootstrapped with V(s_t) like a time-out; the env goes on
+                cut, time_outs = extras.get("prefix_ends"), extras["time_outs"]
+                cut = cut if cut is not None and cfg.cut_prefix_returns else torch.zeros_like(dones)
+                agent.store(obs, act, r_task + r_style, (dones | cut).to(device), (time_outs | cut).to(device))
                 stats.add(r_task, r_style, style, dones, extras)
                 obs = next_obs.to(device)
             agent.finish_rollout(obs)

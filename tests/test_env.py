@@ -424,6 +424,8 @@ def test_walk_prefix_switches_from_walk_to_the_task_style():
     log = [env.step(zeros(env))[3] for _ in range(8)]
     assert [ex["style"][0].item() for ex in log] == [0] * 5 + [1] * 3
     assert [ex["style_switched"][0].item() for ex in log] == [False] * 5 + [True] + [False] * 2
+    # the 5th step (index 4) is the prefix's last: s_t walks, s_t+1 is under the duck selector
+    assert [ex["prefix_ends"][0].item() for ex in log] == [False] * 4 + [True] + [False] * 3
     assert [ex["rew_masks"]["lin_vel"][0].item() for ex in log] == [True] * 5 + [False] * 3
     assert [ex["rew_masks"]["duck"][0].item() for ex in log] == [False] * 5 + [True] * 3
     assert [ex["state"]["phase"][0].item() for ex in log] == [-1] * 5 + [0] * 3

@@ -328,3 +328,35 @@ def test_late_style_weight_changes_the_style_reward_from_its_iteration_on(tmp_pa
         cfg.late_style_weight = bad
         with pytest.raises(multiamp.ConfigError, match="late_style_weight"):
             multiamp.check_settings(cfg)
+
+
+def test_prefix_ends_cut_the_returns_that_reach_ppo(tmp_path, monkeypatch):
+    """extras["prefix_ends"] reaches PPO's storage as done + time-out (cut_prefix_returns),
+    and nothing else sees it: the env's own dones, counted in train/done_rate, stay."""
+    torch.set_num_threads(1)
+
+    class Flagged(PointMassEnv):          # the 3rd step of every 4 ends a "prefix"
+        def step(self, actions):
+            out = super().step(actions)
+            out[3]["prefix_ends"] = torch.full((self.num_envs,), int(self.t[0]) % 4 == 3)
+            return out
+
+    stored = []
+    original = multiamp.PPO.store
+    monkeypatch.setattr(multiamp.PPO, "store", lambda self, obs, act, r, d, to: (
+        stored.append((d.clone(), to.clone())), original(self, obs, act, r, d, to))[1])
+    for cut in (True, False):
+        stored.clear()
+        cfg = small_config(iterations=1)
+        cfg.cut_prefix_returns = cut
+        # episodes of 100 steps: no time-out within the 16 steps of the one iteration
+        multiamp.learn(Flagged(8, episode_steps=100), [motion_sampler(0), motion_sampler(1)],
+                       cfg, tmp_path / str(cut), progress=False)
+        flags = [(d.all().item(), to.all().item(), d.any().item()) for d, to in stored]
+        # steps 1..16: t = 3, 7, 11, 15 end a prefix -> indices 2, 6, 10, 14
+        ends = [i for i in range(16) if (i + 1) % 4 == 3]
+        assert len(stored) == 16
+        assert [i for i, f in enumerate(flags) if f[2]] == (ends if cut else [])
+        assert all(f[0] and f[1] for i, f in enumerate(flags) if i in ends) == cut
+        with open(tmp_path / str(cut) / "metrics.csv") as f:
+            assert float(next(csv.DictReader(f))["train/done_rate"]) == 0.0
