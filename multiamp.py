@@ -241,9 +241,10 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
                 r_task = r_task.to(device)
                 # (not in the paper) where a walking prefix hands over to the next skill, the
                 # walk's returns end, bootstrapped with V(s_t) like a time-out; the env goes on
-                cut, time_outs = extras.get("prefix_ends"), extras["time_outs"]
-                cut = cut if cut is not None and cfg.cut_prefix_returns else torch.zeros_like(dones)
-                agent.store(obs, act, r_task + r_style, (dones | cut).to(device), (time_outs | cut).to(device))
+                ends, time_outs = dones, extras["time_outs"]       # dones stay the env's for stats
+                if cfg.cut_prefix_returns and "prefix_ends" in extras:
+                    ends, time_outs = ends | extras["prefix_ends"], time_outs | extras["prefix_ends"]
+                agent.store(obs, act, r_task + r_style, ends.to(device), time_outs.to(device))
                 stats.add(r_task, r_style, style, dones, extras)
                 obs = next_obs.to(device)
             agent.finish_rollout(obs)
