@@ -10,7 +10,7 @@ RUN    ?= paper
 ARGS   ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help test test-fast train play bench data clean
+.PHONY: help test test-fast train show eval play bench data clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F ':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -30,8 +30,14 @@ test-fast: $(STAMP)  ## the suite without the short training runs
 train: $(STAMP)  ## train the paper's setup on this CPU (preset `paper`), then evaluate it
 	$(PY) multiamp.py train --preset paper --run-name $(RUN) $(ARGS)
 
-play: $(STAMP)  ## render a trained policy through walk, duck, stand, drive, sit to runs/<run>/play.gif
-	$(PY) multiamp.py play --run-name $(RUN) $(ARGS)
+show: $(STAMP)  ## print every setting `make train` would run and where each comes from
+	$(PY) multiamp.py show paper $(ARGS)
+
+eval: $(STAMP)  ## the skills table of runs/$(RUN)/checkpoint.pt -> runs/$(RUN)/eval.json
+	$(PY) evaluate.py eval --checkpoint runs/$(RUN)/checkpoint.pt $(ARGS)
+
+play: $(STAMP)  ## render runs/$(RUN) through walk, duck, stand, drive, sit -> play.gif, curves, policy.pt
+	$(PY) evaluate.py play --run-name $(RUN) $(ARGS)
 
 bench: $(STAMP)  ## measure simulation throughput of the batched environment
 	$(PY) env_aow.py bench $(ARGS)

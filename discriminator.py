@@ -10,7 +10,7 @@ in Reinforcement Learning" (arXiv:2203.14912).
     active style's D^i scores a step.
   - Sec. II-C, Algorithm 1 (line numbers as typeset: Require unnumbered, end-lines
     numbered; multiamp.py uses the same): lines 11-14 score each roll-out step with the
-    active style's D^d, line 16 files it into B^d, lines 19-24 run n_updates passes, each
+    active style's D^d, line 16 files it into B^d, lines 19-25 run n_updates passes, each
     taking K samples from M^d and K from B^d and one step on Eq. 1 for every style d.
   - Sec. II-D: a data-free style gets r_style = 0; here it has no discriminator, no
     buffer, no optimiser at all.
@@ -25,7 +25,7 @@ Two choices that differ from a public AMP implementation (AMP_for_hardware), on 
 
 One option beyond the paper, off by default: Gaussian "instance noise" on the normalised
 descriptors while D trains (DiscConfig.input_noise), which keeps D graded when the data
-hold some columns still that a policy cannot (multiamp.py's CPU presets use it).
+hold some columns still that a policy cannot (multiamp.py's presets use it).
 
 Left out: the BCE loss of the original AMP, logit regularisation, several frames per
 descriptor (always two), preloading M^i into a buffer (M^i arrives through a sampler),
@@ -55,7 +55,8 @@ class DiscConfig:
     """Settings of every style discriminator (all styles share them)."""
 
     hidden: tuple = (1024, 512)
-    """Hidden layer widths, ReLU between, linear head. AMP_for_hardware and IsaacGymEnvs."""
+    """Hidden layer widths (AMP_for_hardware), ReLU between (AMP_for_hardware: LeakyReLU),
+    linear head."""
     learning_rate: float = 1e-3
     """Adam step size, held fixed. legged_gym / AMP_for_hardware start their shared Adam at
     1e-3 (that one then follows PPO's adaptive schedule; ours does not)."""
@@ -334,7 +335,7 @@ class MultiStyleDiscriminators:
                 buf.insert(d[self._rows(i, style, switched)])
 
     def update(self) -> dict[str, float]:
-        """Algorithm 1, lines 19-24: n_updates passes; each updates every D^d once.
+        """Algorithm 1, lines 19-25: n_updates passes; each updates every D^d once.
 
         A style is skipped when it is data-free or its B^d is still empty. Returns the
         mean over passes of each updated style's diagnostics, keyed

@@ -11,6 +11,14 @@ numpy inside, in DIRECT Bullet worlds (class World) of <= robots_per_world robot
 num_workers processes (0: this one). One step = one policy step at 50 Hz = 4 physics steps of
 0.005 s (legged_gym). Legs: PD in TORQUE_CONTROL every physics step, tau = kp (q0 + 0.5 a - q)
 - kd qd, clipped to 80 Nm. Wheels: target wheel_vel_scale * a, Bullet's implicit velocity motor.
+World.step runs legged_gym's stages: actions and pushes, physics, then post_physics_step: state
+read, blow-ups, check_termination, compute_reward, counters and commands, the outputs, reset_idx
+and compute_observations (legged_gym counts and resamples before the rewards; here they score
+the command the robot saw).
+
+Tasks TASK_WALK, TASK_DUCK, TASK_STANDUP = 0, 1, 2 (AowEnv.TASK_NAMES); styles STYLE_WALK,
+STYLE_DUCK, STYLE_STAND, STYLE_SIT = 0..3 (AowEnv.STYLE_NAMES): a task's own style, the walk
+style in a walking prefix, the sit style from the stand-up's sit command on.
 
 Observation (O = 63), in this order, with its scale:
   cols  0- 2  base linear velocity, base frame   x 2      cols 12-23  leg q - q0           x 1
@@ -25,13 +33,14 @@ Two duck options beyond the paper, off by default: `table`, a term while the rob
 table (with table_terminates off), and duck_cmd_vx, a forward command with Table I's tracking.
 Terminations: trunk or hip on the ground; thigh or shank on the ground (walk and duck); the
 duck table touched (table_terminates); a joint faster than its limit (Sec. III-C); time-out
-(flagged apart in extras["time_outs"]). extras["state"]["phase"]: -1 walking prefix, 0 before
-the first stand, 1 after it, 2 from the sit command on (walk and duck robots stay at 0).
+(flagged apart in extras["time_outs"]). extras["state"]["phase"]: PHASE_WALK_PREFIX (-1) in a
+walking prefix, PHASE_BEFORE_STAND (0) before the first stand, PHASE_STOOD (1) after it,
+PHASE_SIT (2) from the sit command on (walk and duck robots stay at 0 after any prefix).
 extras["prefix_ends"]: the last step of a walking prefix (the next one is under the task's
 selector); the training loop may end the walk's returns there (multiamp.py, cut_prefix_returns).
 
-Left out: rough terrain and its curriculum (a plane; see World._derive), the learned actuator
-network (a first-order lag with latency stands in), GPU simulation.
+Left out: rough terrain and its curriculum (a plane; see World._derive_state), the learned
+actuator network (a first-order lag with latency stands in), GPU simulation.
 Imports: numpy, torch (interface only), pybullet, the standard library, motion_data (phi).
 Dimensions: N robots, n of one world, O = 63 obs, A = J = 16 actions/joints, L = 12 leg joints,
 P = 50 phi columns, C = 57 motion-frame columns.
@@ -57,16 +66,35 @@ from motion_data import phi, PHI_DIM, FRAME_DIM, FRAME_SLICES, JOINT_NAMES, LEG_
 
 URDF = Path(__file__).resolve().parent / "robot" / "aow.urdf"
 NUM_OBS, NUM_ACTIONS = 63, 16
+# tasks, in the order of AowEnv.TASK_NAMES and EnvConfig.task_weights
+TASK_WALK, TASK_DUCK, TASK_STANDUP = 0, 1, 2
+NUM_TASKS = 3
+# styles of the selector c_s, in the order of AowEnv.STYLE_NAMES ("stand" has no data)
+STYLE_WALK, STYLE_DUCK, STYLE_STAND, STYLE_SIT = 0, 1, 2, 3
+NUM_STYLES = 4
+TASK_STYLE = np.array([STYLE_WALK, STYLE_DUCK, STYLE_STAND])  # a task's style outside prefix and sit
+STYLE_ONE_HOT = np.eye(NUM_STYLES)                            # row c: the selector c_s of style c
+# extras["state"]["phase"]
+PHASE_WALK_PREFIX, PHASE_BEFORE_STAND, PHASE_STOOD, PHASE_SIT = -1, 0, 1, 2
+NEVER = 1 << 30                                               # sit step of walk and duck robots
 # legged_gym default pose, joint order LF RF LH RH x (HAA HFE KFE WHEEL)
 Q0 = np.array([0, .4, -.8, 0, 0, .4, -.8, 0, 0, -.4, .8, 0, 0, -.4, .8, 0], dtype=np.float64)
 Q0_LEG = Q0[LEG_JOINTS]                                      # (L,)
+ALL_JOINTS = list(range(16))                                 # Bullet joint indices = joint order
+IS_LEG = np.arange(16) % 4 != 3                              # (J,) True on the 12 leg joints
 HAA = np.array([0, 4, 8, 12])                                # Table II shoulders: the HAA joints
+KFE = np.array([2, 6, 10, 14])                               # the knees
 HIND_LEG = np.array([8, 9, 10, 12, 13, 14])                  # q_hl of Table II: six hind-leg joints
 FRONT_WHEELS = np.array([3, 7])
 # columns of World.ground: 0 the base, 1 + i the child link of joint i
 TRUNK_COLS, LEG_COLS = [0, 1, 5, 9, 13], [2, 3, 6, 7, 10, 11, 14, 15]   # base + hips; thighs, shanks
 WHEEL_RADIUS = 0.1                                            # robot/aow.urdf
 STAND_ALPHA = math.radians(15.0)                              # "standing": alpha < 15 deg
+# a blown-up simulation: |base offset|, |v|, |w|, |qd| beyond these (m, m/s, rad/s, rad/s);
+# Bullet caps speeds at 100 m/s, rad/s
+BLOWUP_LIMITS = [1e3, 50, 80, 95]
+# Bullet collision groups: ground 1, robots 2 (not in their own mask), j-th duck table 4 << j % 29
+GROUP_GROUND, GROUP_ROBOTS = 1, 2
 
 
 @dataclass
@@ -87,13 +115,13 @@ class EnvConfig:
     sit_buffer_s: float = 1.0               # paper Sec. III-B "predefined time" (chosen)
     walk_prefix_s: tuple = (0.0, 0.0)       # duck/stand-up episodes may start walking (off)
     walk_prefix_vx: float = 0.5             # forward command while walking the prefix
-    table_clearance: float = 0.62           # duck table underside; trunk top at rest 0.73 m, measured
+    table_clearance: float = 0.62           # duck table underside, chosen below the trunk top (0.73 m)
     table_size: tuple = (0.8, 1.2, 0.05)    # x length, y width, thickness (m), chosen
     table_dist: tuple = (1.0, 1.5)          # base -> table front at reset (m), chosen
     goal_behind: float = 0.6                # goal x = table back + this (m), chosen
     duck_cmd_vx: float = 0.0                # > 0: duck robots see the command (this, 0, 0) until
                                             # past the goal, and get Table I's tracking terms (not
-                                            # in the paper: multiamp.py CPU_ENV)
+                                            # in the paper, chosen)
     table_terminates: bool = True           # touching the table ends the episode
     kp: float = 80.0                        # legged_gym anymal_c stiffness
     kd: float = 2.0                         # legged_gym anymal_c damping
@@ -106,7 +134,7 @@ class EnvConfig:
     actuator_tau_s: float = 0.01            # first-order torque lag time constant (chosen)
     actuator_latency_steps: int = 1         # physics steps of command delay (chosen)
     joint_vel_termination: bool = True      # paper Sec. III-C
-    leg_vel_limit: float = 20.0             # URDF 7.5 ends 85 % of steps at random actions of std 1
+    leg_vel_limit: float = 20.0             # chosen: the URDF's 7.5 ends 85 % of random-action steps
     wheel_vel_limit: float = 30.0           # robot/README.md
     pushes: bool = False                    # random base-velocity kicks (Sec. III-C)
     push_interval_s: float = 15.0           # legged_gym
@@ -120,26 +148,21 @@ class EnvConfig:
     reset_joint_noise: float = 0.1          # U(+-) rad on the leg joints around q0 (chosen)
     reset_vel_noise: float = 0.1            # U(+-) m/s, rad/s on the base velocity (chosen)
     # Table I / II, and `table` (not in the paper, 0 here): 1 while a duck robot touches its
-    # table, for training with table_terminates off (multiamp.py CPU_ENV). dof_acc -1e-4
-    # dominates early: -0.52 per step at random actions of std 0.3
-    # against +0.03 for a perfect lin_vel (measured here; legged_gym uses -2.5e-7)
+    # table, for training with table_terminates off. dof_acc -1e-4 (legged_gym -2.5e-7)
+    # dominates the early rewards
     weights: dict = field(default_factory=lambda: dict(     # in the order of TERMS
         torque=-1e-4, dof_vel=-1e-4, dof_acc=-1e-4, lin_vel=1.5, ang_vel=1.5, duck=2.0, table=0.0,
         alpha=2.0, height=3.0, feet=-2.0, wheels=-0.003, shoulder=-1.0, stand_pose=1.0,
         track_lin=2.0, track_ang=2.0, un_stand=-3.0, sit_down=2.65, sit_dof_vel=-0.015,
         sit_dof_pos=3.0))
     reward_dt_scale: bool = True            # legged_gym multiplies reward scales by dt
-    solver_iterations: int = 20             # REFERENCE.md sec. 5: fewer make the robot sag
-    wheel_friction: float = 1.0             # x ground 1.0; Bullet's 0.5 x 0.5 let the legs splay
-    wheel_lateral_friction: float = 1.0     # x wheel_friction along the axle (Bullet's anisotropic
-                                            # friction). 0.3 lets a scripted skid turn reach 0.83
-                                            # rad/s (1.0: 0.18, then a fall), but walk_only did no
-                                            # better with it (measured, README): 1.0, isotropic
-    robots_per_world: int = 32              # Bullet's solver slows past ~32 per world: measured
+    solver_iterations: int = 20             # chosen: fewer let the robot sag
+    wheel_friction: float = 1.0             # chosen, x ground 1.0: Bullet's 0.5 x 0.5 lets the legs splay
+    robots_per_world: int = 32              # chosen: Bullet's solver slows past ~32 per world
 
 
 OBS_SCALES = np.concatenate([[2.0] * 3, [0.25] * 3, [1.0] * 3, [2.0, 2.0, 0.25], [1.0] * 12,
-                             [0.05] * 16, [1.0] * 16, [1.0] * 4, [1.0] * 3])       # (O,)
+                             [0.05] * 16, [1.0] * 16, [1.0] * NUM_STYLES, [1.0] * 3])  # (O,)
 TERMS = tuple(EnvConfig().weights)                            # the reward terms, in order
 
 
@@ -171,8 +194,10 @@ def table1_terms(tau, qd, qd_prev, dt, cmd, lin_b, ang_b, goal_dx):
             "duck": np.exp(-0.8 * np.abs(goal_dx))}
 
 
-def table2_terms(alpha, height, f, s, q, qd, cmd, lin_b, ang_b):
-    """Table II stand-up, navigation and sit-down terms, unweighted. f, s: (n,) 0/1 floats."""
+def table2_terms(alpha, height, front, standing, q, qd, cmd, lin_b, ang_b):
+    """Table II stand-up, navigation and sit-down terms, unweighted. front: Table II's f (a
+    front wheel on the ground), standing: its s; (n,) 0/1 floats."""
+    f, s = front, standing                                       # the table's symbols
     return {
         "alpha": (math.pi / 2 - alpha) / (math.pi / 2),           # (pi/2 - alpha) / (pi/2)
         "height": height,                                        # p_z
@@ -194,12 +219,13 @@ def table2_terms(alpha, height, f, s, q, qd, cmd, lin_b, ang_b):
 def check_config(cfg: EnvConfig) -> None:
     """Refuse impossible settings with a message naming the field."""
     w = np.asarray(cfg.task_weights, dtype=float).reshape(-1)
-    for bad, msg in ((w.shape != (3,), "task_weights needs 3 weights (walk, duck, standup)"),
+    for bad, msg in ((w.shape != (NUM_TASKS,), "task_weights needs 3 weights (walk, duck, standup)"),
                      ((w < 0).any() or w.sum() <= 0, "task_weights must be >= 0, not all zero"),
                      (cfg.num_envs < (w > 0).sum(), "num_envs is below the number of weighted tasks"),
                      (not 0 <= cfg.num_workers <= cfg.num_envs, "num_workers must be in [0, num_envs]"),
-                     (w.shape == (3,) and w[2] > 0 and cfg.walk_prefix_s[1] + cfg.sit_time_s[1]
-                      + cfg.sit_buffer_s >= cfg.episode_s, "walk prefix + sit time + buffer >= episode_s"),
+                     (w.shape == (NUM_TASKS,) and w[TASK_STANDUP] > 0 and cfg.walk_prefix_s[1]
+                      + cfg.sit_time_s[1] + cfg.sit_buffer_s >= cfg.episode_s,
+                      "walk prefix + sit time + buffer >= episode_s"),
                      (set(cfg.weights) != set(TERMS), f"weights must name exactly the terms {TERMS}")):
         if bad:
             raise ValueError(f"EnvConfig: {msg} (task_weights {cfg.task_weights}, num_envs {cfg.num_envs})")
@@ -244,87 +270,162 @@ def check_urdf(path: Path) -> None:
         raise RuntimeError(f"robot description {path}: joints {names} differ from {JOINT_NAMES}")
 
 
+def duck_table(cid: int, size, centre=(0.0, 0.0, 0.0), rgba=None) -> int:
+    """The duck task's table: a static box of full size (x, y, z) m at centre, in physics
+    client cid (rgba None: Bullet's white); -> body id."""
+    half = [v / 2 for v in size]
+    colour = {} if rgba is None else {"rgbaColor": list(rgba)}
+    shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+    look = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid, **colour)
+    return pb.createMultiBody(0, shape, look, list(centre), physicsClientId=cid)
+
+
+class CpuTimer:
+    """CPU seconds (time.thread_time) summed over the `with timer:` blocks it timed."""
+    __slots__ = ("seconds", "started")
+
+    def __init__(self):
+        self.seconds, self.started = 0.0, 0.0
+
+    def __enter__(self):
+        self.started = time.thread_time()
+
+    def __exit__(self, *exc):
+        self.seconds += time.thread_time() - self.started
+
+
+@dataclass
+class Transition:
+    """One policy step s_t -> s_t+1 of a world's robots, filled in by World.step's stages. (n,) each"""
+    actions: np.ndarray                     # (n, A) clipped actions
+    ep_step: np.ndarray                     # steps since the episode start, at s_t
+    style: np.ndarray                       # selector index at s_t
+    prefix: np.ndarray                      # s_t in the walking prefix
+    phi: np.ndarray                         # (n, P) phi(s_t)
+    phi_next: np.ndarray = None             # (n, P) phi(s_t+1), before any reset
+    blown: np.ndarray = None                # the simulation blew up
+    failed: np.ndarray = None               # terminated, not a time-out
+    command: np.ndarray = None              # (n, 3) the command of this step
+    terms: dict = None                      # name -> (n,) float32 weighted reward term
+    masks: dict = None                      # name -> (n,) bool, where the term applies
+    time_out: np.ndarray = None
+    done: np.ndarray = None
+    ended: np.ndarray = None                # indices of the robots whose episode ends here
+
+
 # ======================= One Bullet world holding n robots (in a worker process, or in this one)
 class World:
-    """n robots (global indices ids, tasks 0 walk / 1 duck / 2 stand-up) in one DIRECT world."""
+    """n robots (global indices ids, tasks TASK_*) in one DIRECT world."""
 
     PHYS_DT, DECIMATION = 0.005, 4                           # legged_gym sim dt, decimation
 
     def __init__(self, cfg: EnvConfig, ids, tasks, seed):
         self.cfg, self.ids, self.tasks = cfg, np.asarray(ids), np.asarray(tasks)
+        self.task_style = TASK_STYLE[self.tasks]                  # (n,) outside prefix and sit
         self.rng = np.random.default_rng(seed)
-        self.n, self.dt = n, dt = len(ids), self.PHYS_DT * self.DECIMATION
-        p = self.p = Bullet()
+        self.n, self.dt = len(ids), self.PHYS_DT * self.DECIMATION
+        # the configured durations in policy steps
+        self.max_steps = int(round(cfg.episode_s / self.dt))
+        self.resample_every = int(round(cfg.cmd_resample_s / self.dt))
+        self.push_every = int(round(cfg.push_interval_s / self.dt))
+        self.sit_buffer_steps = int(round(cfg.sit_buffer_s / self.dt))
+        self.p = Bullet()
+        self._build_scene()
+        self._allocate_state()
+        # init_frames: task -> (frames (F, C), prob) of reference-state init
+        self.init_frames = {}
+        # CPU seconds in stepSimulation, the leg PD loop, the state read, all of step (bench)
+        self.timers = {name: CpuTimer() for name in ("sim", "busy", "pd", "read")}
+
+    # ----------------------------------------------------------------- building the world
+    def _build_scene(self):
+        """Solver settings, the ground plane, the robots on a grid and the duck robots' tables."""
+        p, cfg = self.p, self.cfg
         p.setGravity(0, 0, -9.81)
         p.setPhysicsEngineParameter(fixedTimeStep=self.PHYS_DT, numSolverIterations=cfg.solver_iterations,
-                                    enableConeFriction=0)    # pyramid friction: ~30 % faster, measured
+                                    enableConeFriction=0)    # pyramid friction: ~30 % faster
         self.plane = p.createMultiBody(0, p.createCollisionShape(pb.GEOM_PLANE))
         p.changeDynamics(self.plane, -1, lateralFriction=1.0)
-        # collision groups: ground 1, robots 2 (not in their own mask), j-th duck table 4 << j % 29
-        p.setCollisionFilterGroupMask(self.plane, -1, 1, 0x7FFFFFFF)
-        cols = int(math.ceil(math.sqrt(cfg.num_envs)))                # robots 6 m apart on a grid
-        self.origin = 6.0 * np.stack([self.ids % cols, self.ids // cols, 0 * self.ids], 1)  # (n, 3)
-        self.bodies, self.tables = [], np.full(n, -1)
-        half = np.asarray(cfg.table_size) / 2
-        for k in range(n):
-            b = p.loadURDF(str(URDF), self.origin[k] + [0, 0, 1], flags=pb.URDF_USE_INERTIA_FROM_FILE)
-            bit = 1 << (2 + int((self.tasks[:k] == 1).sum()) % 29) if self.tasks[k] == 1 else 0
-            if bit:
-                self.tables[k] = p.createMultiBody(0, p.createCollisionShape(pb.GEOM_BOX, halfExtents=half),
-                                                   p.createVisualShape(pb.GEOM_BOX, halfExtents=half))
-                p.setCollisionFilterGroupMask(int(self.tables[k]), -1, bit, 2)
-            for j in range(-1, 16):
-                p.changeDynamics(b, j, linearDamping=0, angularDamping=0)   # Bullet default 0.04
-                p.setCollisionFilterGroupMask(b, j, 2, 1 | bit)
-            # TORQUE_CONTROL needs Bullet's default velocity motors switched off first
-            p.setJointMotorControlArray(b, list(range(16)), pb.VELOCITY_CONTROL, forces=[0] * 16)
-            self.bodies.append(b)
+        p.setCollisionFilterGroupMask(self.plane, -1, GROUP_GROUND, 0x7FFFFFFF)
+        per_row = int(math.ceil(math.sqrt(cfg.num_envs)))               # robots 6 m apart on a grid
+        self.origin = 6.0 * np.stack([self.ids % per_row, self.ids // per_row, 0 * self.ids], 1)  # (n, 3)
+        self.bodies, self.tables = [], np.full(self.n, -1)
+        for robot in range(self.n):
+            self.bodies.append(self._add_robot(robot))
         self.base_mass = p.getDynamicsInfo(self.bodies[0], -1)[0]
-        self.robot_of = np.full(p.getNumBodies() + 1, -1)          # Bullet body id -> robot k
-        self.robot_of[self.bodies] = np.arange(n)
-        self.max_steps, f0 = int(round(cfg.episode_s / dt)), np.zeros
-        # per-robot episode variables (steps counted from the episode start)
-        self.ep_step, self.sit_step, self.prefix, self.stand_steps = f0((4, n), int)
-        self.stood, self.pushed, self.table_c = f0((3, n), bool)
-        self.cmd_base, self.goal_x, self.table_x = f0((n, 3)), f0(n), f0((n, 2))
-        self.last_a, self.qd_prev, self.tau = f0((3, n, 16))
-        self.drive_hist, self.drive_tau = f0((cfg.actuator_latency_steps + 1, n, 12)), f0((n, 12))
-        # the state as read from Bullet; ground[k, 1 + i]: link i touches the ground (0: base)
-        self.pos, self.quat, self.lin_w, self.ang_w = f0((n, 3)), f0((n, 4)), f0((n, 3)), f0((n, 3))
-        self.q, self.qd, self.wheel_w = f0((n, 16)), f0((n, 16)), f0((n, 4, 3))
-        self.ground = f0((n, 17), bool)
-        # banks: task -> (frames, prob); CPU seconds (thread_time) in stepSimulation, in step
-        self.banks, self.sim_time, self.busy_time, self.pd_time, self.read_time = {}, 0.0, 0.0, 0.0, 0.0
+        self.robot_of = np.full(p.getNumBodies() + 1, -1)          # Bullet body id -> robot index
+        self.robot_of[self.bodies] = np.arange(self.n)
 
+    def _add_robot(self, robot):
+        """Load one robot (and its table if it ducks), set its collisions and motors; -> body id."""
+        p = self.p
+        body = p.loadURDF(str(URDF), self.origin[robot] + [0, 0, 1], flags=pb.URDF_USE_INERTIA_FROM_FILE)
+        table_group = 0
+        if self.tasks[robot] == TASK_DUCK:
+            # the j-th duck robot's table is in group 4 << j % 29: only robots touch it
+            table_group = 1 << (2 + int((self.tasks[:robot] == TASK_DUCK).sum()) % 29)
+            self.tables[robot] = duck_table(p.cid, self.cfg.table_size)
+            p.setCollisionFilterGroupMask(int(self.tables[robot]), -1, table_group, GROUP_ROBOTS)
+        for link in range(-1, 16):
+            p.changeDynamics(body, link, linearDamping=0, angularDamping=0)   # Bullet default 0.04
+            p.setCollisionFilterGroupMask(body, link, GROUP_ROBOTS, GROUP_GROUND | table_group)
+        # TORQUE_CONTROL needs Bullet's default velocity motors switched off first
+        p.setJointMotorControlArray(body, ALL_JOINTS, pb.VELOCITY_CONTROL, forces=[0] * 16)
+        return body
+
+    def _allocate_state(self):
+        """Per-robot episode variables (steps counted from the episode start) and the state as
+        read from Bullet, all zero; ground[i, 1 + j]: link j of robot i touches the ground (0: base)."""
+        n, cfg = self.n, self.cfg
+        self.ep_step, self.sit_step, self.prefix, self.stand_steps = np.zeros((4, n), int)
+        self.stood, self.pushed, self.table_c = np.zeros((3, n), bool)
+        self.cmd_base, self.goal_x, self.table_x = np.zeros((n, 3)), np.zeros(n), np.zeros((n, 2))
+        self.last_a, self.qd_prev, self.tau = np.zeros((3, n, 16))
+        self.drive_hist = np.zeros((cfg.actuator_latency_steps + 1, n, 12))   # newest command first
+        self.drive_tau = np.zeros((n, 12))
+        self.pos, self.lin_w, self.ang_w = np.zeros((3, n, 3))              # world frame
+        self.quat = np.zeros((n, 4))                                         # xyzw
+        self.q, self.qd, self.wheel_w = np.zeros((n, 16)), np.zeros((n, 16)), np.zeros((n, 4, 3))
+        self.ground = np.zeros((n, 17), bool)
+
+    def timer(self, name) -> CpuTimer:
+        """`with self.timer("sim"):` adds the block's CPU seconds to that bench timer."""
+        return self.timers[name]
+
+    # ----------------------------------------------------------------- reading the state
     def _read(self, idx, contacts=True):
         """Bullet -> numpy for robots idx: base pose and velocity, joints, wheels, contacts."""
         p, idx = self.p, np.asarray(idx, dtype=int)
-        bodies = [self.bodies[k] for k in idx]
+        bodies = [self.bodies[robot] for robot in idx]
         base = [p.getBasePositionAndOrientation(b) for b in bodies]
         vel = [p.getBaseVelocity(b) for b in bodies]
         # per robot: 16 joint states (q, qd, reaction forces, motor torque), transposed by zip
-        js = [tuple(zip(*p.getJointStates(b, range(16)))) for b in bodies]
-        ws = [p.getLinkStates(b, WHEEL_JOINTS.tolist()) for b in bodies]
+        joints = [tuple(zip(*p.getJointStates(b, range(16)))) for b in bodies]
+        wheels = [p.getLinkStates(b, WHEEL_JOINTS.tolist()) for b in bodies]
         self.pos[idx], self.quat[idx] = [x[0] for x in base], [x[1] for x in base]
         self.lin_w[idx], self.ang_w[idx] = [x[0] for x in vel], [x[1] for x in vel]
-        j = np.array([(r[0], r[1], r[3]) for r in js])                       # (n, 3, 16)
-        self.q[idx], self.qd[idx] = j[:, 0], j[:, 1]
-        self.tau[idx[:, None], WHEEL_JOINTS] = j[:, 2, WHEEL_JOINTS]       # the velocity motors' torque
-        self.wheel_w[idx] = [[s[0] for s in r] for r in ws]
+        q_qd_tau = np.array([(r[0], r[1], r[3]) for r in joints])                 # (n, 3, 16)
+        self.q[idx], self.qd[idx] = q_qd_tau[:, 0], q_qd_tau[:, 1]
+        self.tau[idx[:, None], WHEEL_JOINTS] = q_qd_tau[:, 2, WHEEL_JOINTS]    # the velocity motors' torque
+        self.wheel_w[idx] = [[link[0] for link in r] for r in wheels]
         self.ground[idx], self.table_c[idx] = False, False
         if contacts:
-            # one call for the whole world: rows (body A, body B, link A, link B), read both ways
-            c = np.array([cp[1:5] for cp in p.getContactPoints()], dtype=np.int64).reshape(-1, 4)
-            for body, other, link in ((c[:, 0], c[:, 1], c[:, 2]), (c[:, 1], c[:, 0], c[:, 3])):
-                k = self.robot_of[body]                                      # -1: not a robot
-                mine = (k >= 0) & np.isin(k, idx)
-                k, other, link = k[mine], other[mine], link[mine]
-                ground = other == self.plane
-                self.ground[k[ground], link[ground] + 1] = True
-                self.table_c[k[other == self.tables[k]]] = True
-        self._derive()
+            self._read_contacts(idx)
+        self._derive_state()
 
-    def _derive(self):
+    def _read_contacts(self, idx):
+        """Ground and table contacts of robots idx, from one getContactPoints call for the world."""
+        # rows (body A, body B, link A, link B), read both ways
+        c = np.array([cp[1:5] for cp in self.p.getContactPoints()], dtype=np.int64).reshape(-1, 4)
+        for body, other, link in ((c[:, 0], c[:, 1], c[:, 2]), (c[:, 1], c[:, 0], c[:, 3])):
+            robot = self.robot_of[body]                                      # -1: not a robot
+            wanted = (robot >= 0) & np.isin(robot, idx)
+            robot, other, link = robot[wanted], other[wanted], link[wanted]
+            on_ground = other == self.plane
+            self.ground[robot[on_ground], link[on_ground] + 1] = True
+            self.table_c[robot[other == self.tables[robot]]] = True
+
+    def _derive_state(self):
         """Base-frame quantities, alpha, contact flags and phi(s) of the current state."""
         self.rot = rot_matrix(self.quat)                                     # (n, 3, 3)
         rt = self.rot.transpose(0, 2, 1)                                     # base-from-world
@@ -337,73 +438,50 @@ class World:
         self.base_c, self.leg_c = self.ground[:, TRUNK_COLS].any(1), self.ground[:, LEG_COLS].any(1)
         self.front_c = self.ground[:, FRONT_WHEELS + 1].any(1)       # f: a front wheel on the ground
         # s: alpha < 15 deg, not f, and on the hind WHEELS: a thigh or shank on the ground is
-        # kneeling (a stand-up policy found it: base 0.36 m high, and no way to sit from there)
+        # kneeling, from which the robot cannot sit down
         self.standing = (self.alpha < STAND_ALPHA) & ~self.front_c & ~self.leg_c
         self.phi = phi(self.height, self.quat, self.lin_b, self.ang_b, self.q, self.qd, self.wheel_b)
 
-    def _style(self, k):
-        """Style index of the selector after k steps of the episode. (n,)"""
-        style = np.where((self.tasks == 2) & (k >= self.sit_step), 3, self.tasks)
-        return np.where(k < self.prefix, 0, style)
+    # ----------------------------------------------------------------- what a robot sees
+    def _style(self, ep_step):
+        """Style index of the selector after ep_step steps of the episode. (n,)"""
+        sitting = (self.tasks == TASK_STANDUP) & (ep_step >= self.sit_step)
+        style = np.where(sitting, STYLE_SIT, self.task_style)
+        return np.where(ep_step < self.prefix, STYLE_WALK, style)
 
-    def _command(self, k):
-        """(vx, vy, yaw) in the observation after k steps. (n, 3)"""
+    def _command(self, ep_step):
+        """(vx, vy, yaw) in the observation after ep_step steps. (n, 3)"""
         cmd = self.cmd_base.copy()
-        cmd[(self.tasks == 2) & (k >= self.sit_step)] = 0.0           # navigation ends on "sit"
-        cmd[(self.tasks == 1) & (self.pos[:, 0] < self.goal_x), 0] = self.cfg.duck_cmd_vx
-        cmd[k < self.prefix] = (self.cfg.walk_prefix_vx, 0.0, 0.0)
+        cmd[(self.tasks == TASK_STANDUP) & (ep_step >= self.sit_step)] = 0.0   # navigation ends on "sit"
+        cmd[(self.tasks == TASK_DUCK) & (self.pos[:, 0] < self.goal_x), 0] = self.cfg.duck_cmd_vx
+        cmd[ep_step < self.prefix] = (self.cfg.walk_prefix_vx, 0.0, 0.0)
         return cmd
 
     def _sample_commands(self, idx):
+        """New base commands of robots idx: walk (vx, vy, yaw), duck none, stand-up navigation."""
         c, u = self.cfg, self.rng.uniform
-        for k in idx:
-            self.cmd_base[k] = ((u(*c.cmd_vx), u(*c.cmd_vy), u(*c.cmd_yaw)), (0, 0, 0),
-                                (u(*c.nav_vx), 0, u(*c.nav_yaw)))[self.tasks[k]]
+        for robot in idx:
+            # five draws for every robot, whatever its task: later draws do not depend on it
+            walk = (u(*c.cmd_vx), u(*c.cmd_vy), u(*c.cmd_yaw))
+            navigate = (u(*c.nav_vx), 0, u(*c.nav_yaw))
+            by_task = {TASK_WALK: walk, TASK_DUCK: (0, 0, 0), TASK_STANDUP: navigate}
+            self.cmd_base[robot] = by_task[self.tasks[robot]]
 
     def _obs(self):
-        duck, x = self.tasks == 1, self.pos[:, 0]
-        d = np.stack([self.goal_x - x, self.table_x[:, 0] - x, self.table_x[:, 1] - x], 1) * duck[:, None]
+        """The observations of every robot (module doc). (n, O) float32"""
+        duck, x = self.tasks == TASK_DUCK, self.pos[:, 0]
+        duck_dx = np.stack([self.goal_x - x, self.table_x[:, 0] - x, self.table_x[:, 1] - x], 1)
+        duck_dx *= duck[:, None]                                               # (n, 3)
         obs = np.concatenate([self.lin_b, self.ang_b, self.grav_b, self._command(self.ep_step),
                               self.q[:, LEG_JOINTS] - Q0_LEG, self.qd, self.last_a,
-                              np.eye(4)[self._style(self.ep_step)], d], 1) * OBS_SCALES
+                              STYLE_ONE_HOT[self._style(self.ep_step)], duck_dx], 1) * OBS_SCALES
         return obs.astype(np.float32)                                        # (n, O)
 
+    # ----------------------------------------------------------------- resets
     def reset(self, idx):
         """New episodes for robots idx; (n, O) observations of every robot."""
-        cfg, p, r, dt, s = self.cfg, self.p, self.rng, self.dt, FRAME_SLICES
-        for k in idx:
-            b, task, o = self.bodies[k], self.tasks[k], self.origin[k]
-            rsi = task in self.banks and r.random() < self.banks[task][1]
-            if rsi:  # reference-state init: a random frame of the bank, placed at this origin
-                f = self.banks[task][0][r.integers(len(self.banks[task][0]))]
-                quat, q, qd, z = f[s["root_quat"]], f[s["joint_pos"]], f[s["joint_vel"]], f[2]
-                rot = rot_matrix(quat[None])[0]
-                lin, ang = rot @ f[s["lin_vel_b"]], rot @ f[s["ang_vel_b"]]
-            else:
-                quat, z, qd = np.array([0.0, 0, 0, 1]), 0.0, np.zeros(16)
-                q = Q0 + r.uniform(-1, 1, 16) * cfg.reset_joint_noise * (np.arange(16) % 4 != 3)
-                lin, ang = r.uniform(-1, 1, (2, 3)) * cfg.reset_vel_noise
-            p.resetBasePositionAndOrientation(b, o + [0, 0, 2], quat)
-            p.resetJointStatesMultiDof(b, list(range(16)), [[v] for v in q], [[v] for v in qd])
-            # lift the base so that the lowest wheel starts 5 mm above the ground
-            wz = min(w[0][2] for w in p.getLinkStates(b, WHEEL_JOINTS.tolist(), 0, 1))
-            p.resetBasePositionAndOrientation(b, o + [0, 0, max(z, 2 - wz + WHEEL_RADIUS + 0.005)], quat)
-            p.resetBaseVelocity(b, lin, ang)
-            mu = r.uniform(*cfg.friction_range) if cfg.randomize_friction else cfg.wheel_friction
-            for w in WHEEL_JOINTS:                                       # x ground: Bullet's product
-                p.changeDynamics(b, int(w), lateralFriction=mu,          # along the axle (local y): less
-                                 anisotropicFriction=[1.0, cfg.wheel_lateral_friction, 1.0])
-            extra = r.uniform(*cfg.payload_range) if cfg.randomize_payload else 0.0
-            p.changeDynamics(b, -1, mass=self.base_mass + extra)
-            pre = self.prefix[k] = int(round(r.uniform(*cfg.walk_prefix_s) / dt)) \
-                if task > 0 and not rsi else 0                       # no walking from a bank frame
-            self.sit_step[k] = pre + int(round(r.uniform(*cfg.sit_time_s) / dt)) if task == 2 else 1 << 30
-            if task == 1:
-                front = o[0] + r.uniform(*cfg.table_dist) + pre * dt * cfg.walk_prefix_vx
-                self.table_x[k] = front, front + cfg.table_size[0]
-                self.goal_x[k] = self.table_x[k, 1] + cfg.goal_behind
-                centre = [front + cfg.table_size[0] / 2, o[1], cfg.table_clearance + cfg.table_size[2] / 2]
-                p.resetBasePositionAndOrientation(int(self.tables[k]), centre, [0, 0, 0, 1])
+        for robot in idx:
+            self._reset_robot(robot)
         idx = np.asarray(idx, dtype=int)
         self.ep_step[idx] = self.stand_steps[idx] = 0
         self.stood[idx] = self.pushed[idx] = False
@@ -413,16 +491,123 @@ class World:
         self.qd_prev[idx] = self.qd[idx]
         return self._obs()
 
+    def _reset_robot(self, robot):
+        """One robot's new episode in Bullet: start state, friction and payload, episode times."""
+        from_frame, start = self._start_state(self.tasks[robot])
+        self._place(robot, *start)
+        self._randomize_dynamics(robot)
+        self._draw_episode(robot, from_frame)
+
+    def _start_state(self, task):
+        """A random reference frame (with the task's init prob) or the noisy default pose.
+        -> from_frame, (quat, z, q, qd, lin, ang) with velocities in the world frame"""
+        r, cols = self.rng, FRAME_SLICES
+        from_frame = task in self.init_frames and r.random() < self.init_frames[task][1]
+        if from_frame:  # reference-state init: a random frame, placed at this robot's origin
+            frames = self.init_frames[task][0]
+            f = frames[r.integers(len(frames))]
+            quat, q, qd, z = f[cols["root_quat"]], f[cols["joint_pos"]], f[cols["joint_vel"]], f[2]
+            rot = rot_matrix(quat[None])[0]
+            lin, ang = rot @ f[cols["lin_vel_b"]], rot @ f[cols["ang_vel_b"]]
+        else:
+            quat, z, qd = np.array([0.0, 0, 0, 1]), 0.0, np.zeros(16)
+            q = Q0 + r.uniform(-1, 1, 16) * self.cfg.reset_joint_noise * IS_LEG
+            lin, ang = r.uniform(-1, 1, (2, 3)) * self.cfg.reset_vel_noise
+        return from_frame, (quat, z, q, qd, lin, ang)
+
+    def _place(self, robot, quat, z, q, qd, lin, ang):
+        """Teleport a robot: pose, joints, then up to base height z or 5 mm wheel clearance."""
+        p, body, origin = self.p, self.bodies[robot], self.origin[robot]
+        p.resetBasePositionAndOrientation(body, origin + [0, 0, 2], quat)
+        p.resetJointStatesMultiDof(body, ALL_JOINTS, [[v] for v in q], [[v] for v in qd])
+        # lift the base so that the lowest wheel starts 5 mm above the ground
+        wheel_z = min(link[0][2] for link in p.getLinkStates(body, WHEEL_JOINTS.tolist(), 0, 1))
+        z = max(z, 2 - wheel_z + WHEEL_RADIUS + 0.005)
+        p.resetBasePositionAndOrientation(body, origin + [0, 0, z], quat)
+        p.resetBaseVelocity(body, lin, ang)
+
+    def _randomize_dynamics(self, robot):
+        """The episode's wheel friction and base payload (fixed values unless randomized)."""
+        cfg, r, body = self.cfg, self.rng, self.bodies[robot]
+        mu = r.uniform(*cfg.friction_range) if cfg.randomize_friction else cfg.wheel_friction
+        for wheel in WHEEL_JOINTS:                                   # x ground: Bullet's product
+            self.p.changeDynamics(body, int(wheel), lateralFriction=mu)
+        extra = r.uniform(*cfg.payload_range) if cfg.randomize_payload else 0.0
+        self.p.changeDynamics(body, -1, mass=self.base_mass + extra)
+
+    def _draw_episode(self, robot, from_frame):
+        """The episode's walking prefix, sit step (stand-up) and table place (duck)."""
+        cfg, r, dt, task = self.cfg, self.rng, self.dt, self.tasks[robot]
+        # no walking prefix from a reference frame, nor for the walk task itself
+        prefix = self.prefix[robot] = int(round(r.uniform(*cfg.walk_prefix_s) / dt)) \
+            if task != TASK_WALK and not from_frame else 0
+        self.sit_step[robot] = prefix + int(round(r.uniform(*cfg.sit_time_s) / dt)) \
+            if task == TASK_STANDUP else NEVER
+        if task == TASK_DUCK:
+            origin = self.origin[robot]
+            # the table lies further on by the distance the prefix walks
+            front = origin[0] + r.uniform(*cfg.table_dist) + prefix * dt * cfg.walk_prefix_vx
+            self.table_x[robot] = front, front + cfg.table_size[0]
+            self.goal_x[robot] = self.table_x[robot, 1] + cfg.goal_behind
+            centre = [front + cfg.table_size[0] / 2, origin[1], cfg.table_clearance + cfg.table_size[2] / 2]
+            self.p.resetBasePositionAndOrientation(int(self.tables[robot]), centre, [0, 0, 0, 1])
+
+    def _reset_ended(self, ended):
+        """legged_gym's reset_idx + compute_observations: robots `ended` start anew. -> (n, O)"""
+        return self.reset(ended) if len(ended) else self._obs()
+
+    # ----------------------------------------------------------------- one policy step
+    def step(self, actions):
+        """One policy step (legged_gym's step): actions (n, A) -> dict of numpy arrays (module doc)."""
+        with self.timer("busy"):
+            tr = self._apply_actions(actions)           # clipped; s_t's step count, style, phi
+            self._pushes()
+            with self.timer("pd"):                      # minus sim: the PD loop's own cost
+                self._physics(tr.actions)
+            return self._post_physics_step(tr)
+
+    def _post_physics_step(self, tr: Transition):
+        """legged_gym's post_physics_step: state, terminations, rewards, counters, outputs, resets."""
+        with self.timer("read"):
+            self._read(range(self.n))
+        self._check_blowups(tr)
+        self._check_termination(tr)
+        self._compute_reward(tr)
+        self._update_counters(tr)
+        out = self._outputs(tr)
+        out["obs"] = self._reset_ended(tr.ended)
+        return out
+
+    def _apply_actions(self, actions) -> Transition:
+        """Clip the actions, keep them for the next observation; record s_t. -> the Transition"""
+        cfg, ep_step = self.cfg, self.ep_step.copy()
+        self.last_a = a = np.clip(np.asarray(actions, dtype=np.float64), -cfg.clip_actions, cfg.clip_actions)
+        return Transition(actions=a, ep_step=ep_step, style=self._style(ep_step),
+                          prefix=ep_step < self.prefix, phi=self.phi.copy())  # phi(s_t)
+
+    def _pushes(self):
+        """Sec. III-C: kicks every push_interval_s; one when alpha first falls below the threshold."""
+        cfg, u = self.cfg, self.rng.uniform
+        kick = cfg.pushes & (self.ep_step > 0) & (self.ep_step % self.push_every == 0)
+        if cfg.timed_pushes:
+            low = np.degrees(self.alpha) < cfg.timed_push_alpha_deg
+            crit = (self.tasks == TASK_STANDUP) & ~self.pushed & low
+            self.pushed |= crit
+            kick |= crit
+        for robot in np.flatnonzero(kick):
+            v = self.lin_w[robot] + np.append(u(-cfg.push_vel, cfg.push_vel, 2), 0.0)
+            self.p.resetBaseVelocity(self.bodies[robot], v.tolist(), self.ang_w[robot].tolist())
+
     def _physics(self, a):
-        """Wheel velocity targets, then DECIMATION physics steps with the leg PD recomputed
-        before each one (TORQUE_CONTROL). a: (n, A) clipped actions."""
-        cfg, p, n, bodies = self.cfg, self.p, self.n, self.bodies
+        """Wheel velocity targets, then DECIMATION physics steps, each after the leg PD. a: (n, A)"""
+        cfg, p, bodies = self.cfg, self.p, self.bodies
         legs, lim = LEG_JOINTS.tolist(), cfg.leg_torque_limit
         q_target = Q0_LEG + cfg.action_scale * a[:, LEG_JOINTS]                   # (n, L)
-        for b, w in zip(bodies, (cfg.wheel_vel_scale * a[:, WHEEL_JOINTS]).tolist()):
-            p.setJointMotorControlArray(b, WHEEL_JOINTS.tolist(), pb.VELOCITY_CONTROL, targetVelocities=w,
-                                        forces=[cfg.wheel_torque_limit] * 4)
-        get, put, step = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation
+        for body, wheel_vel in zip(bodies, (cfg.wheel_vel_scale * a[:, WHEEL_JOINTS]).tolist()):
+            p.setJointMotorControlArray(body, WHEEL_JOINTS.tolist(), pb.VELOCITY_CONTROL,
+                                        targetVelocities=wheel_vel, forces=[cfg.wheel_torque_limit] * 4)
+        get, put, simulate = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation
+        sim_timer = self.timer("sim")
         gain = self.PHYS_DT / (cfg.actuator_tau_s + self.PHYS_DT)
         for i in range(self.DECIMATION):
             if i == 0:      # the state _read at the end of the last step (a push moves the base only)
@@ -435,120 +620,118 @@ class World:
                 # drive stand-in: the command arrives latency steps late, then a first-order lag
                 self.drive_hist = np.concatenate([tau[None], self.drive_hist[:-1]])
                 tau = self.drive_tau = self.drive_tau + gain * (self.drive_hist[-1] - self.drive_tau)
-            for b, t in zip(bodies, tau.tolist()):
-                put(b, legs, pb.TORQUE_CONTROL, forces=t)
-            t0 = time.thread_time()
-            step()
-            self.sim_time += time.thread_time() - t0
+            for body, body_tau in zip(bodies, tau.tolist()):
+                put(body, legs, pb.TORQUE_CONTROL, forces=body_tau)
+            with sim_timer:
+                simulate()
         self.tau[:, LEG_JOINTS] = tau
 
-    def _pushes(self):
-        """Sec. III-C: kicks every push_interval_s; one when alpha first falls below the threshold."""
-        cfg, u = self.cfg, self.rng.uniform
-        every = int(round(cfg.push_interval_s / self.dt))
-        kick = cfg.pushes & (self.ep_step > 0) & (self.ep_step % every == 0)
-        if cfg.timed_pushes:
-            crit = (self.tasks == 2) & ~self.pushed & (np.degrees(self.alpha) < cfg.timed_push_alpha_deg)
-            self.pushed |= crit
-            kick |= crit
-        for k in np.flatnonzero(kick):
-            v = self.lin_w[k] + np.append(u(-cfg.push_vel, cfg.push_vel, 2), 0.0)
-            self.p.resetBaseVelocity(self.bodies[k], v.tolist(), self.ang_w[k].tolist())
-
-    def _rewards(self, k, prefix):
-        """Weighted task-reward terms of the transition taken at step k (dicts (n,)), its command."""
-        cfg, t = self.cfg, self.tasks
-        sit = (t == 2) & (k >= self.sit_step) & ~prefix
-        # Sec. III-B: zero task reward for sit_buffer_s after the sit command (penalties too)
-        buffer = sit & (k < self.sit_step + int(round(cfg.sit_buffer_s / self.dt)))
-        stand = (t == 2) & ~sit & ~prefix
-        cmd = self._command(k)
-        s, f = self.standing.astype(float), self.front_c.astype(float)
-        q, qd, lin, ang, goal_dx = self.q, self.qd, self.lin_b, self.ang_b, self.goal_x - self.pos[:, 0]
-        values = {**table1_terms(self.tau, qd, self.qd_prev, self.dt, cmd, lin, ang, goal_dx),
-                  **table2_terms(self.alpha, self.height, f, s, q, qd, cmd, lin, ang),
-                  "table": self.table_c.astype(float)}
-        walk, nav, after = (t == 0) | prefix, stand & self.standing, sit & ~buffer
-        walk |= (t == 1) & (cfg.duck_cmd_vx > 0)                    # duck robots track theirs
-        masks = {"torque": ~buffer, "dof_vel": ~buffer, "dof_acc": ~buffer, "lin_vel": walk,
-                 "ang_vel": walk, "duck": (t == 1) & ~prefix, "table": (t == 1) & ~prefix,
-                 "track_lin": nav, "track_ang": nav,
-                 **dict.fromkeys(("alpha", "height", "feet", "wheels", "shoulder", "stand_pose"), stand),
-                 **dict.fromkeys(("un_stand", "sit_down", "sit_dof_vel", "sit_dof_pos"), after)}
-        scale = self.dt if cfg.reward_dt_scale else 1.0
-        terms = {name: (cfg.weights[name] * scale * values[name] * masks[name]).astype(np.float32)
-                 for name in TERMS}
-        return terms, masks, cmd
-
-    def step(self, actions):
-        """One policy step of this world's robots. actions (n, A) -> dict of numpy arrays."""
-        t_busy, cfg, tasks = time.thread_time(), self.cfg, self.tasks
-        a = np.clip(np.asarray(actions, dtype=np.float64), -cfg.clip_actions, cfg.clip_actions)
-        k = self.ep_step.copy()
-        style, prefix, phi_t = self._style(k), k < self.prefix, self.phi.copy()      # phi(s_t)
-        self._pushes()
-        t_pd = time.thread_time()
-        self._physics(a)
-        t_read = time.thread_time()
-        self.pd_time += t_read - t_pd                  # minus sim_time: the PD loop's own cost
-        self.last_a = a
-        self._read(range(self.n))
-        self.read_time += time.thread_time() - t_read
-        # a blown-up simulation: NaN or absurd numbers (Bullet caps speeds at 100 m/s, rad/s)
+    def _check_blowups(self, tr: Transition):
+        """NaN or absurd numbers: tr.blown; phi(s_t+1) taken now, before any reset."""
         big = np.stack([abs(x).max(1) for x in (self.pos - self.origin, self.lin_w, self.ang_w, self.qd)], 1)
-        blown = ~np.isfinite(big).all(1) | (big > [1e3, 50, 80, 95]).any(1)   # m, m/s, rad/s, rad/s
-        # phi(s_{t+1}) BEFORE any reset (a public AMP code takes it after the reset: wrong);
-        # a blown-up robot's pair becomes (phi_t, phi_t), NaNs zeroed: finite, and rare
-        phi_t = np.where(blown[:, None], np.nan_to_num(phi_t, posinf=0, neginf=0), phi_t)
-        phi_next = np.where(blown[:, None], phi_t, self.phi)                 # (n, P)
-        terms, masks, cmd = self._rewards(k, prefix)     # cmd: the command of this step
-        terms = {name: np.where(blown, np.float32(0), v) for name, v in terms.items()}
-        # terminations (Sec. III-C)
-        qd = np.abs(self.qd)
+        tr.blown = ~np.isfinite(big).all(1) | (big > BLOWUP_LIMITS).any(1)
+        # phi(s_t+1) BEFORE any reset (AMP_for_hardware also reads it before reset_idx); a
+        # blown-up robot's pair becomes (phi_t, phi_t), NaNs zeroed: finite, and rare
+        tr.phi = np.where(tr.blown[:, None], np.nan_to_num(tr.phi, posinf=0, neginf=0), tr.phi)
+        tr.phi_next = np.where(tr.blown[:, None], tr.phi, self.phi)            # (n, P)
+
+    def _check_termination(self, tr: Transition):
+        """Failures (module doc, Sec. III-C) without the time-outs. -> tr.failed"""
+        cfg, qd = self.cfg, np.abs(self.qd)
         too_fast = (qd[:, LEG_JOINTS] > cfg.leg_vel_limit).any(1) | \
             (qd[:, WHEEL_JOINTS] > cfg.wheel_vel_limit).any(1)
-        failed = self.base_c | (self.leg_c & (tasks != 2)) | blown
+        failed = self.base_c | (self.leg_c & (self.tasks != TASK_STANDUP)) | tr.blown
         failed |= (self.table_c & cfg.table_terminates) | (too_fast & cfg.joint_vel_termination)
-        # stand-up bookkeeping: phase 1 starts at the first standing step
-        stand_now = (tasks == 2) & (k < self.sit_step) & ~prefix & self.standing
+        tr.failed = failed
+
+    def _compute_reward(self, tr: Transition):
+        """Weighted task-reward terms of the transition, their masks and its command -> tr."""
+        cfg, tasks, prefix, ep_step = self.cfg, self.tasks, tr.prefix, tr.ep_step
+        sit = (tasks == TASK_STANDUP) & (ep_step >= self.sit_step) & ~prefix
+        # Sec. III-B: zero task reward for sit_buffer_s after the sit command (penalties too)
+        buffer = sit & (ep_step < self.sit_step + self.sit_buffer_steps)
+        stand = (tasks == TASK_STANDUP) & ~sit & ~prefix
+        cmd = tr.command = self._command(ep_step)
+        q, qd, lin, ang, goal_dx = self.q, self.qd, self.lin_b, self.ang_b, self.goal_x - self.pos[:, 0]
+        values = {**table1_terms(self.tau, qd, self.qd_prev, self.dt, cmd, lin, ang, goal_dx),
+                  **table2_terms(self.alpha, self.height, self.front_c.astype(float),
+                                 self.standing.astype(float), q, qd, cmd, lin, ang),
+                  "table": self.table_c.astype(float)}
+        walking = (tasks == TASK_WALK) | prefix
+        walking |= (tasks == TASK_DUCK) & (cfg.duck_cmd_vx > 0)            # duck robots track theirs
+        navigating, sit_after_buffer = stand & self.standing, sit & ~buffer
+        ducking = (tasks == TASK_DUCK) & ~prefix
+        masks = {"torque": ~buffer, "dof_vel": ~buffer, "dof_acc": ~buffer, "lin_vel": walking,
+                 "ang_vel": walking, "duck": ducking, "table": ducking,
+                 "track_lin": navigating, "track_ang": navigating,
+                 **dict.fromkeys(("alpha", "height", "feet", "wheels", "shoulder", "stand_pose"), stand),
+                 **dict.fromkeys(("un_stand", "sit_down", "sit_dof_vel", "sit_dof_pos"), sit_after_buffer)}
+        scale = self.dt if cfg.reward_dt_scale else 1.0
+        weighted = {name: (cfg.weights[name] * scale * values[name] * masks[name]).astype(np.float32)
+                    for name in TERMS}
+        # a blown-up robot's terms are 0
+        tr.terms = {name: np.where(tr.blown, np.float32(0), v) for name, v in weighted.items()}
+        tr.masks = masks
+
+    def _update_counters(self, tr: Transition):
+        """Stand-up bookkeeping, the step counter, qd_prev, walk commands, time-outs -> tr.done."""
+        tasks = self.tasks
+        # phase PHASE_STOOD starts at the first standing step
+        stand_now = (tasks == TASK_STANDUP) & (tr.ep_step < self.sit_step) & ~tr.prefix & self.standing
         self.stood |= stand_now
         self.stand_steps += stand_now
         self.ep_step += 1
         self.qd_prev = self.qd.copy()
-        resample = (tasks == 0) & (self.ep_step % int(round(cfg.cmd_resample_s / self.dt)) == 0)
+        resample = (tasks == TASK_WALK) & (self.ep_step % self.resample_every == 0)
         self._sample_commands(np.flatnonzero(resample))
-        time_out = (self.ep_step >= self.max_steps) & ~failed
-        done = failed | time_out
-        # the last walking step of a prefix, the episode going on under the task's selector
-        prefix_ends = (k + 1 == self.prefix) & ~done
-        # first step under a new selector (s_t reached under the old style) or a blow-up: no D scores it
-        switched = ((style != self._style(k - 1)) & (k > 0)) | blown
-        phase = np.where(tasks == 2, np.where(k >= self.sit_step, 2, self.stood.astype(int)), 0)
-        goal_dx = np.where(tasks == 1, self.goal_x - self.pos[:, 0], 0.0)
-        state = {"base_height": self.height, "alpha": self.alpha, "standing": self.standing,
-                 "front_contact": self.front_c, "table_contact": self.table_c, "goal_dx": goal_dx,
-                 "knee_torque": self.tau[:, [2, 6, 10, 14]], "base_vz": self.lin_w[:, 2], "command": cmd,
-                 "lin_vel_error": np.linalg.norm(cmd[:, :2] - self.lin_b[:, :2], axis=1) * (tasks == 0),
-                 "ang_vel_error": np.abs(cmd[:, 2] - self.ang_b[:, 2]) * (tasks == 0),
-                 "nav_error": np.abs(cmd[:, 0] + self.lin_b[:, 2]) * (tasks == 2),
-                 "phase": np.where(prefix, -1, phase)}
-        ended = np.flatnonzero(done)
-        episode = {"length_s": self.ep_step[ended] * self.dt, "fell": failed[ended],
-                   "stand_duration_s": self.stand_steps[ended][tasks[ended] == 2] * self.dt,
-                   "duck_goal_dist": np.abs(goal_dx[ended][tasks[ended] == 1]), "blowups": blown[ended]}
-        out = {"rewards": np.sum(list(terms.values()), 0), "dones": done, "time_outs": time_out,
-               "phi": phi_t, "phi_next": phi_next, "style": style.astype(np.int64), "rew_terms": terms,
-               "style_switched": switched, "task": tasks.astype(np.int64), "rew_masks": masks,
-               "prefix_ends": prefix_ends, "blowups": int(blown.sum()),
-               "state": {key: np.nan_to_num(v).astype(np.float32 if v.dtype == float else v.dtype)
-                         for key, v in state.items()},                     # copies, finite
-               "episode": {key: v.astype(np.float32) for key, v in episode.items() if len(v)}}
-        out["obs"] = self.reset(ended) if len(ended) else self._obs()
-        self.busy_time += time.thread_time() - t_busy
-        return out
+        tr.time_out = (self.ep_step >= self.max_steps) & ~tr.failed
+        tr.done = tr.failed | tr.time_out
+        tr.ended = np.flatnonzero(tr.done)
 
+    def _outputs(self, tr: Transition) -> dict:
+        """The step's results (module doc), of s_t+1 before any reset; without obs."""
+        ep_step, tasks = tr.ep_step, self.tasks
+        # the last walking step of a prefix, the episode going on under the task's selector
+        prefix_ends = (ep_step + 1 == self.prefix) & ~tr.done
+        # first step under a new selector (s_t reached under the old style) or a blow-up: no D scores it
+        switched = ((tr.style != self._style(ep_step - 1)) & (ep_step > 0)) | tr.blown
+        goal_dx = np.where(tasks == TASK_DUCK, self.goal_x - self.pos[:, 0], 0.0)
+        state = self._state_record(tr, goal_dx)
+        return {"rewards": np.sum(list(tr.terms.values()), 0), "dones": tr.done, "time_outs": tr.time_out,
+                "phi": tr.phi, "phi_next": tr.phi_next, "style": tr.style.astype(np.int64),
+                "rew_terms": tr.terms, "style_switched": switched, "task": tasks.astype(np.int64),
+                "rew_masks": tr.masks, "prefix_ends": prefix_ends, "blowups": int(tr.blown.sum()),
+                "state": {key: np.nan_to_num(v).astype(np.float32 if v.dtype == float else v.dtype)
+                          for key, v in state.items()},                     # copies, finite
+                "episode": self._episode_stats(tr, goal_dx)}
+
+    def _state_record(self, tr: Transition, goal_dx) -> dict:
+        """extras["state"]: what the evaluation reads of s_t+1, per robot. dict of (n,) or (n, k)"""
+        tasks, cmd, lin_b = self.tasks, tr.command, self.lin_b
+        stood = np.where(self.stood, PHASE_STOOD, PHASE_BEFORE_STAND)
+        phase = np.where(tasks == TASK_STANDUP, np.where(tr.ep_step >= self.sit_step, PHASE_SIT, stood),
+                         PHASE_BEFORE_STAND)
+        return {"base_height": self.height, "alpha": self.alpha, "standing": self.standing,
+                "front_contact": self.front_c, "table_contact": self.table_c, "goal_dx": goal_dx,
+                "knee_torque": self.tau[:, KFE], "base_vz": self.lin_w[:, 2], "command": cmd,
+                "lin_vel_error": np.linalg.norm(cmd[:, :2] - lin_b[:, :2], axis=1) * (tasks == TASK_WALK),
+                "ang_vel_error": np.abs(cmd[:, 2] - self.ang_b[:, 2]) * (tasks == TASK_WALK),
+                "nav_error": np.abs(cmd[:, 0] + lin_b[:, 2]) * (tasks == TASK_STANDUP),
+                "phase": np.where(tr.prefix, PHASE_WALK_PREFIX, phase)}
+
+    def _episode_stats(self, tr: Transition, goal_dx) -> dict:
+        """extras["episode"]: the episodes ending at this step (keys without one left out)."""
+        ended = tr.ended
+        tasks = self.tasks[ended]
+        episode = {"length_s": self.ep_step[ended] * self.dt, "fell": tr.failed[ended],
+                   "stand_duration_s": self.stand_steps[ended][tasks == TASK_STANDUP] * self.dt,
+                   "duck_goal_dist": np.abs(goal_dx[ended][tasks == TASK_DUCK]), "blowups": tr.blown[ended]}
+        return {key: v.astype(np.float32) for key, v in episode.items() if len(v)}
+
+    # ----------------------------------------------------------------- the rest of the interface
     def set_init_frames(self, task, frames, prob):
-        self.banks[int(task)] = (np.asarray(frames, dtype=np.float64), float(prob))
+        """Resets of `task` start from a random one of frames (F, C) with probability prob."""
+        self.init_frames[int(task)] = (np.asarray(frames, dtype=np.float64), float(prob))
 
     def frames(self):
         """The current state as motion-clip frames, columns in FRAME_SLICES order. (n, C)"""
@@ -559,40 +742,40 @@ class World:
         """uint8 (height, width, 3) images, a camera following each robot of idx."""
         p, images = self.p, []
         proj = p.computeProjectionMatrixFOV(60, width / height, 0.05, 30)
-        for k in idx:
-            view = p.computeViewMatrixFromYawPitchRoll(self.pos[k].tolist(), camera["distance"],
+        for robot in idx:
+            view = p.computeViewMatrixFromYawPitchRoll(self.pos[robot].tolist(), camera["distance"],
                                                        camera["yaw"], camera["pitch"], 0, 2)
             img = p.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER)[2]
             images.append(np.asarray(img, dtype=np.uint8).reshape(height, width, 4)[..., :3].copy())
         return images
 
     def timing(self):
-        return {"sim_s": self.sim_time, "busy_s": self.busy_time,      # for `bench`
-                "pd_s": self.pd_time, "read_s": self.read_time}
+        """CPU seconds so far, for `bench`."""
+        return {f"{name}_s": timer.seconds for name, timer in self.timers.items()}
 
     def close(self):
         pb.disconnect(self.p.cid)
 
 
-def join(parts):
+def concat_results(parts):
     """Results of several worlds as one: arrays end to end along the robot axis, dicts key by
     key (a key some worlds lack is joined over those that have it), numbers summed."""
     if isinstance(parts[0], dict):
-        keys = dict.fromkeys(k for p in parts for k in p)
-        return {k: join([p[k] for p in parts if k in p]) for k in keys}
+        keys = dict.fromkeys(key for part in parts for key in part)
+        return {key: concat_results([part[key] for part in parts if key in part]) for key in keys}
     return np.concatenate(parts) if isinstance(parts[0], np.ndarray) else sum(parts)
 
 
 def _worker(conn, cfg, specs):
-    """Worker process: Worlds built from specs, driven by (method, per-world args) messages."""
+    """Worker process: Worlds built from specs, driven by (method, per-world args, concat) messages."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the trainer's: it checkpoints
     try:
         worlds = [World(cfg, *spec) for spec in specs]
         conn.send(("ok", None))
         while (msg := conn.recv())[0] != "close":
             try:
-                out = [getattr(w, msg[0])(*a) for w, a in zip(worlds, msg[1])]
-                conn.send(("ok", join(out) if msg[2] else out))
+                out = [getattr(world, msg[0])(*args) for world, args in zip(worlds, msg[1])]
+                conn.send(("ok", concat_results(out) if msg[2] else out))
             except Exception:
                 conn.send(("error", traceback.format_exc()))
     except EOFError:                                             # the parent has gone
@@ -605,8 +788,8 @@ def _worker(conn, cfg, specs):
 class AowEnv:
     """num_envs wheeled ANYmals in worlds of <= robots_per_world, over num_workers processes."""
 
-    STYLE_NAMES = ("walk", "duck", "stand", "sit")          # style indices 0..3; "stand" data-free
-    TASK_NAMES = ("walk", "duck", "standup")
+    STYLE_NAMES = ("walk", "duck", "stand", "sit")          # STYLE_WALK .. STYLE_SIT; "stand" data-free
+    TASK_NAMES = ("walk", "duck", "standup")                 # TASK_WALK, TASK_DUCK, TASK_STANDUP
     DT = World.PHYS_DT * World.DECIMATION                    # 0.02 s policy step (50 Hz)
     PHI_DIM = PHI_DIM
 
@@ -614,27 +797,36 @@ class AowEnv:
         check_config(cfg)
         check_urdf(URDF)
         self.cfg, self.num_envs, self.num_obs, self.num_actions = cfg, cfg.num_envs, NUM_OBS, NUM_ACTIONS
-        self.num_styles, self.phi_dim, self.dt = len(self.STYLE_NAMES), PHI_DIM, self.DT
-        tasks = np.repeat(np.arange(3), task_counts(cfg.num_envs, cfg.task_weights))  # (N,) blocks
-        # robot i lives in world i % M (every world holds a share of every task), world m in
-        # worker m % W. Seeds follow the worlds: the same worlds give the same trajectories.
-        w = max(cfg.num_workers, 1)
-        m = max(w, -(-cfg.num_envs // cfg.robots_per_world))
-        self.groups = [np.arange(i, cfg.num_envs, m) for i in range(m)]
-        specs = [(g, tasks[g], [cfg.seed, i]) for i, g in enumerate(self.groups)]
-        self.owner = [list(range(i, m, w)) for i in range(w)]        # the worlds of each worker
-        # robots of each worker's joined results, in its order (in-process: all worlds, one part)
-        self.rows = [np.concatenate([self.groups[i] for i in mine]) for mine in
-                     (self.owner if cfg.num_workers else [list(range(m))])]
+        self.num_styles, self.phi_dim, self.dt = NUM_STYLES, PHI_DIM, self.DT
+        specs = self._assign_robots()
         self.procs, self.conns, self.worlds = [], [], []
         if cfg.num_workers == 0:
             self.worlds = [World(cfg, *spec) for spec in specs]
-            return
+        else:
+            self._start_workers(specs)
+
+    def _assign_robots(self):
+        """Tasks, worlds and workers of the robots. -> World arguments (ids, tasks, seed) per world"""
+        cfg = self.cfg
+        tasks = np.repeat(np.arange(NUM_TASKS), task_counts(cfg.num_envs, cfg.task_weights))  # (N,) blocks
+        # robot i lives in world i % M (every world holds a share of every task), world m in
+        # worker m % W. Seeds follow the worlds: the same worlds give the same trajectories.
+        num_procs = max(cfg.num_workers, 1)
+        num_worlds = max(num_procs, -(-cfg.num_envs // cfg.robots_per_world))
+        self.robots_of_world = [np.arange(i, cfg.num_envs, num_worlds) for i in range(num_worlds)]
+        self.worlds_of_worker = [list(range(i, num_worlds, num_procs)) for i in range(num_procs)]
+        # robots of each worker's concatenated results, in its order (in-process: all worlds, one part)
+        self.robots_of_worker = [np.concatenate([self.robots_of_world[i] for i in worlds]) for worlds in
+                                 (self.worlds_of_worker if cfg.num_workers else [list(range(num_worlds))])]
+        return [(ids, tasks[ids], [cfg.seed, i]) for i, ids in enumerate(self.robots_of_world)]
+
+    def _start_workers(self, specs):
+        """One process per worker, each building its worlds; returns once all are ready."""
         # fork: fast, and the workers touch only numpy and pybullet (never torch)
         ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        for mine in self.owner:
+        for worlds in self.worlds_of_worker:
             parent, child = ctx.Pipe()
-            self.procs.append(ctx.Process(target=_worker, args=(child, cfg, [specs[i] for i in mine]),
+            self.procs.append(ctx.Process(target=_worker, args=(child, self.cfg, [specs[i] for i in worlds]),
                                           daemon=True))
             self.procs[-1].start()
             self.conns.append(parent)
@@ -650,68 +842,69 @@ class AowEnv:
             raise RuntimeError(f"env_aow worker failed:\n{value}")
         return value
 
-    def _call(self, name, per_world_args=None, joined=False):
-        """World.name(*args) in every world, the workers in parallel; results in world order,
-        or joined: one result per worker (fewer, larger messages), robots as in self.rows."""
-        per_world_args = per_world_args or [()] * len(self.groups)
+    def _call(self, name, per_world_args=None, concat=False):
+        """World.name(*args) in every world, the workers in parallel; results in world order, or
+        concat: one result per worker (fewer, larger messages), robots as in self.robots_of_worker."""
+        per_world_args = per_world_args or [()] * len(self.robots_of_world)
         if self.worlds:
-            out = [getattr(w, name)(*a) for w, a in zip(self.worlds, per_world_args)]
-            return [join(out)] if joined else out
-        for conn, mine in zip(self.conns, self.owner):
-            conn.send((name, [per_world_args[i] for i in mine], joined))
-        if joined:
+            out = [getattr(world, name)(*args) for world, args in zip(self.worlds, per_world_args)]
+            return [concat_results(out)] if concat else out
+        for conn, worlds in zip(self.conns, self.worlds_of_worker):
+            conn.send((name, [per_world_args[i] for i in worlds], concat))
+        if concat:
             return [self._answer(conn) for conn in self.conns]
-        results = [None] * len(self.groups)
-        for conn, mine in zip(self.conns, self.owner):
-            for i, r in zip(mine, self._answer(conn)):
-                results[i] = r
+        results = [None] * len(self.robots_of_world)
+        for conn, worlds in zip(self.conns, self.worlds_of_worker):
+            for i, result in zip(worlds, self._answer(conn)):
+                results[i] = result
         return results
 
-    def _merge(self, parts):
-        """Joined per-worker arrays (or dicts of them) back in robot order (N, ...)."""
+    def _in_robot_order(self, parts):
+        """Concatenated per-worker arrays (or dicts of them) back in robot order (N, ...)."""
         if isinstance(parts[0], dict):
-            return {key: self._merge([p[key] for p in parts]) for key in parts[0]}
+            return {key: self._in_robot_order([part[key] for part in parts]) for key in parts[0]}
         out = np.empty((self.num_envs,) + parts[0].shape[1:], dtype=parts[0].dtype)
-        for rows, p in zip(self.rows, parts):
-            out[rows] = p
+        for robots, part in zip(self.robots_of_worker, parts):
+            out[robots] = part
         return out
 
     def reset(self) -> torch.Tensor:
         """Every robot to a fresh episode; (N, O) float32 observations."""
-        obs = self._call("reset", [(np.arange(len(g)),) for g in self.groups], joined=True)
-        return torch.from_numpy(self._merge(obs))
+        obs = self._call("reset", [(np.arange(len(ids)),) for ids in self.robots_of_world], concat=True)
+        return torch.from_numpy(self._in_robot_order(obs))
 
     def step(self, actions: torch.Tensor):
         """(N, A) actions -> obs (N, O), rewards (N,), dones (N,) bool, extras (module doc)."""
         a = actions.detach().cpu().numpy().astype(np.float64)
-        parts = self._call("step", [(a[g],) for g in self.groups], joined=True)
-        episode = join([p.pop("episode") for p in parts])        # ended episodes: not per robot
-        blowups = sum(p.pop("blowups") for p in parts)
-        out, t = self._merge(parts), torch.from_numpy
-        obs, rew, done = (t(out.pop(key)) for key in ("obs", "rewards", "dones"))
-        extras = {key: {k: t(x) for k, x in v.items()} if isinstance(v, dict) else t(v)
+        parts = self._call("step", [(a[ids],) for ids in self.robots_of_world], concat=True)
+        episode = concat_results([part.pop("episode") for part in parts])   # ended episodes: not per robot
+        blowups = sum(part.pop("blowups") for part in parts)
+        out, tensor = self._in_robot_order(parts), torch.from_numpy
+        obs, rew, done = (tensor(out.pop(key)) for key in ("obs", "rewards", "dones"))
+        extras = {key: {name: tensor(x) for name, x in v.items()} if isinstance(v, dict) else tensor(v)
                   for key, v in out.items()}                         # tensors, or dicts of tensors
-        extras.update(episode={k: t(v) for k, v in episode.items()}, blowups=blowups,
-                      dones_count=int(done.sum()))
+        extras.update(episode={name: tensor(v) for name, v in episode.items()}, blowups=blowups)
         return obs, rew, done, extras
 
     def frames(self) -> np.ndarray:
         """(N, C) the current state of every robot as motion frames (FRAME_SLICES)."""
-        return self._merge(self._call("frames", joined=True))
+        return self._in_robot_order(self._call("frames", concat=True))
 
     def set_init_frames(self, task: int, frames: np.ndarray, prob: float):
         """Reference-state init: resets of `task` start from a random frame with prob."""
         frames = np.asarray(frames, dtype=np.float64)
-        if frames.ndim != 2 or frames.shape[1] != FRAME_DIM or not 0 <= prob <= 1 or task not in (0, 1, 2):
+        if frames.ndim != 2 or frames.shape[1] != FRAME_DIM or not 0 <= prob <= 1 or \
+                task not in (TASK_WALK, TASK_DUCK, TASK_STANDUP):
             raise ValueError(f"set_init_frames: task in 0..2, (F, {FRAME_DIM}) frames, prob in [0, 1]")
-        self._call("set_init_frames", [(task, frames, prob)] * len(self.groups))
+        self._call("set_init_frames", [(task, frames, prob)] * len(self.robots_of_world))
 
     def render(self, env_ids, width=320, height=240, camera=None) -> list:
         """uint8 (height, width, 3) RGB images of robots env_ids (headless tiny renderer)."""
-        camera, m = {"distance": 2.5, "yaw": 45.0, "pitch": -20.0, **(camera or {})}, len(self.groups)
-        images = self._call("render", [([i // m for i in env_ids if i % m == w], width, height, camera)
-                                       for w in range(m)])                # robot i: world i % m
-        return [images[i % m].pop(0) for i in env_ids]
+        camera = {"distance": 2.5, "yaw": 45.0, "pitch": -20.0, **(camera or {})}
+        num_worlds = len(self.robots_of_world)                   # robot i: world i % num_worlds
+        images = self._call("render", [([i // num_worlds for i in env_ids if i % num_worlds == world],
+                                        width, height, camera) for world in range(num_worlds)])
+        return [images[i % num_worlds].pop(0) for i in env_ids]
 
     def close(self):
         for conn, proc in zip(self.conns, self.procs):
@@ -731,14 +924,14 @@ def bench(sizes=(64, 256), steps=100, action_std=0.5):
         act = lambda: action_std * torch.randn(n, NUM_ACTIONS, generator=gen)  # noqa: E731
         for _ in range(10):                                              # warm-up, first resets
             env.step(act())
-        before, t0 = env._call("timing"), time.perf_counter()
+        start, t0 = env._call("timing"), time.perf_counter()
         dones = sum(int(env.step(act())[2].sum()) for _ in range(steps))
-        rate, after = n * steps / (time.perf_counter() - t0), env._call("timing")
-        sim, busy, pd, read = ([a[key] - b[key] for a, b in zip(after, before)]
+        rate, end = n * steps / (time.perf_counter() - t0), env._call("timing")
+        sim, busy, pd, read = ([stop[key] - begin[key] for stop, begin in zip(end, start)]
                                for key in ("sim_s", "busy_s", "pd_s", "read_s"))
-        cpu_rate = n * steps / max(sum(busy[i] for i in mine) for mine in env.owner)
+        cpu_rate = n * steps / max(sum(busy[i] for i in worlds) for worlds in env.worlds_of_worker)
         share = lambda x: sum(x) / sum(busy)                            # noqa: E731
-        print(f"robots={n} workers={env.cfg.num_workers} worlds={len(env.groups)}: policy steps/s "
+        print(f"robots={n} workers={env.cfg.num_workers} worlds={len(env.robots_of_world)}: policy steps/s "
               f"{rate:.0f} (CPU-time rate {cpu_rate:.0f}), step_share {share(sim):.3f}, "
               f"dones per robot-step {dones / (n * steps):.4f}\n  worker time: stepSimulation "
               f"{share(sim):.0%}, leg PD reads/writes {share(pd) - share(sim):.0%}, state read "

@@ -150,8 +150,8 @@ class MotionSettings:
     """spacing (s) of the start times whose phi the sampler precomputes: legged_gym's physics
     dt, a quarter of a policy step, so no instant of a clip is more than 2.5 ms from a start."""
     quat_norm_tol: float = 1e-3
-    """largest accepted ||q| - 1| of a frame's quaternion. The two public files are within
-    8e-6 (measured here), so 1e-3 only catches quaternions that are really wrong."""
+    """largest accepted ||q| - 1| of a frame's quaternion. motion_imitation's dog_pace and
+    dog_trot files are within 8e-6, so 1e-3 only catches quaternions that are really wrong."""
     default_weight: float = 1.0
     """MotionWeight of a file that names none. AMP_for_hardware's files carry a weight,
     motion_imitation's do not; 1.0 makes such clips count equally."""

@@ -49,17 +49,6 @@ from typing import NamedTuple
 import torch
 import torch.nn as nn
 
-# Measured here (torch 2.13 CPU, one thread, O = 60, A = 16; one forward + backward + Adam
-# step of actor and critic on M = 1536 = 256 envs x 24 steps / 4 mini-batches):
-#   [512, 256, 128]: 56.7 ms per mini-batch -> 1.13 s per update (5 epochs x 4), act 3.1 ms
-#   [256, 128,  64]: 18.9 ms per mini-batch -> 0.38 s per update,               act 1.2 ms
-#   [128,  64,  32]:  8.1 ms per mini-batch -> 0.16 s per update,               act 0.5 ms
-# Simulating 256 envs x 24 steps takes about 2.7 s on this CPU (REFERENCE.md: ~2,300 steps/s),
-# so [256, 128, 64] keeps the update near 12 % of an iteration (legged_gym's size: ~30 %)
-# while keeping three layers; legged_gym itself uses [128, 64, 32] only for flat terrain.
-CPU_HIDDEN: tuple = (256, 128, 64)
-
-
 @dataclass
 class PPOConfig:
     num_steps: int = 24
@@ -95,9 +84,7 @@ class PPOConfig:
     init_std: float = 1.0
     """initial action std, same for every action (legged_gym)."""
     actor_hidden: tuple = (512, 256, 128)
-    """actor MLP widths (legged_gym, rough terrain). For CPU runs use CPU_HIDDEN =
-    (256, 128, 64): 18.9 ms instead of 56.7 ms per mini-batch step of 1536 samples, one
-    thread (measured here, see the comment above CPU_HIDDEN)."""
+    """actor MLP widths (legged_gym, rough terrain)."""
     critic_hidden: tuple = (512, 256, 128)
     """critic MLP widths (legged_gym)."""
     normalize_obs: bool = True
@@ -203,7 +190,7 @@ def mlp(num_in: int, hidden: tuple, num_out: int) -> nn.Sequential:
 class ObsNormalizer(nn.Module):
     """Running mean and variance of raw observations over everything seen so far (all envs
     and steps pooled), merged batch by batch with Chan et al.'s parallel formula. Updated by
-    PPO.act during training; `frozen` (a buffer, so it is saved too) stops the updates."""
+    PPO.act in train mode only."""
 
     def __init__(self, num_obs: int, eps: float = 1e-2):
         super().__init__()
@@ -211,12 +198,11 @@ class ObsNormalizer(nn.Module):
         self.register_buffer("mean", torch.zeros(num_obs))  # (O,)
         self.register_buffer("var", torch.ones(num_obs))  # (O,)
         self.register_buffer("count", torch.zeros((), dtype=torch.long))
-        self.register_buffer("frozen", torch.zeros((), dtype=torch.bool))
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
         """x: (n, O) raw observations."""
-        if bool(self.frozen) or x.shape[0] == 0:
+        if x.shape[0] == 0:
             return
         n = x.shape[0]
         batch_mean = x.mean(0)  # (O,)
@@ -318,7 +304,7 @@ class PPO:
 
     # --- modes -------------------------------------------------------------------------
     def train_mode(self):
-        """act() updates the observation normaliser (unless it is frozen)."""
+        """act() updates the observation normaliser."""
         self.training = True
         self.actor_critic.train()
 
@@ -326,10 +312,6 @@ class PPO:
         """The normaliser stays as it is."""
         self.training = False
         self.actor_critic.eval()
-
-    def freeze_normalizer(self, frozen: bool = True):
-        if isinstance(self.actor_critic.normalizer, ObsNormalizer):
-            self.actor_critic.normalizer.frozen.fill_(frozen)
 
     # --- roll-out ----------------------------------------------------------------------
     def _normalize(self, obs: torch.Tensor) -> torch.Tensor:

@@ -40,11 +40,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import motion_data as md  # noqa: E402  (the project root is on the path only from here on)
+import env_aow  # noqa: E402
+from env_aow import Q0, WHEEL_RADIUS, duck_table, rot_matrix  # noqa: E402  (q0, r: the env's own)
 
 DATA, STRIPS, URDF = ROOT / "data", ROOT / "data" / "strips", ROOT / "robot" / "aow.urdf"
 LEGS = md.LEGS
-Q0 = np.array([0, .4, -.8, 0, 0, .4, -.8, 0, 0, -.4, .8, 0, 0, -.4, .8, 0], dtype=np.float64)
-WHEEL_RADIUS = 0.1                   # robot/aow.urdf, wheel collision sphere
 TRUNK_HALF = np.array([0.265, 0.135, 0.12])   # robot/aow.urdf, base box 0.53 x 0.27 x 0.24 / 2
 
 
@@ -54,13 +54,14 @@ class GenSettings:
     dt: float = 0.02
     """recording step (s): one policy step of env_aow.py (legged_gym 0.005 x 4)."""
     walk_commands: tuple = ((-0.8, 0.0), (-0.4, 0.0), (0.0, 0.0), (0.4, 0.0), (0.8, 0.0), (1.0, 0.0))
-    """(vx m/s, yaw rad/s) of the walk clips: the brief's speeds plus standing still. No yaw:
-    skid steering fails on this robot (measured here, see data/README.md)."""
+    """(vx m/s, yaw rad/s) of the walk clips: forward and backward speeds within the env's
+    cmd_vx range (-1, 1) plus standing still (chosen). No yaw: skid steering fails on this
+    robot (measured here, see data/README.md)."""
     walk_settle_s: float = 2.5
     """s driven before recording: the ramp (at most 1 s) plus 1.5 s for the start-up sway
     to decay (chosen; the recorded sway is +-0.014 to +-0.040 m/s, measured here)."""
     walk_record_s: float = 4.0
-    """s recorded per walk clip (the brief: a few seconds each)."""
+    """s recorded per walk clip (chosen: a few seconds each)."""
     accel: float = 1.0
     """m/s^2 ramp of the commanded speed: a step makes the trunk pitch (measured here: a
     step to 0.8 m/s, legs held by the integral alone, ended in a fall within 1 s)."""
@@ -89,8 +90,9 @@ class GenSettings:
     duck_x_margin: float = 0.15
     """m before and after the table where the trunk must already be low (chosen)."""
     duck_iters: int = 300
-    """Adam iterations (measured here: the cost falls from 5e4 to 7.7 in 50 and to 7.4 by
-    250; each takes 2 x 36 cost evaluations, about 60 ms on one core)."""
+    """Adam iterations (measured here: the cost falls from 5.9e4 to its best, 5.5, at
+    iteration 23, which `optimise` keeps; the later iterates overshoot and stay at 7.3-7.7.
+    Each takes 2 x 36 + 1 cost evaluations, about 50 ms on one core)."""
     standup_s: float = 2.0
     """s from four wheels to vertical (chosen; the paper's stand-ups take 1-2 s)."""
     standup_hold_s: float = 0.4
@@ -245,9 +247,8 @@ class Tracker:
 
 
 def make_env(task: int, n: int, **overrides):
-    """An in-process env_aow world of n robots of one task, without reset noise."""
-    import env_aow
-    weights = tuple(1.0 if i == task else 0.0 for i in range(3))
+    """An in-process env_aow world of n robots of one task (env_aow.TASK_*), without reset noise."""
+    weights = tuple(1.0 if i == task else 0.0 for i in range(env_aow.NUM_TASKS))
     cfg = env_aow.EnvConfig(num_envs=n, num_workers=0, task_weights=weights, episode_s=60.0,
                             reset_joint_noise=0.0, reset_vel_noise=0.0, **overrides)
     return env_aow.AowEnv(cfg)
@@ -270,7 +271,7 @@ def record_walk(s: GenSettings = S) -> list:
     """One clip per command, all robots in one world. -> list of (Clip, command)"""
     cmds = np.array(s.walk_commands, dtype=np.float64)                    # (n, 2)
     n = len(cmds)
-    env = make_env(0, n)
+    env = make_env(env_aow.TASK_WALK, n)
     env.reset()
     ctl = Tracker(n, env.cfg, s)
     q_ref = np.tile(Q0, (n, 1))
@@ -427,7 +428,7 @@ def plan_duck(env_cfg, s: GenSettings = S):
 
 def record_duck(s: GenSettings = S):
     """Optimise, then track the plan in env_aow.py's duck task and record it. -> Clip, info"""
-    env = make_env(1, 1, table_dist=(s.duck_table_dist, s.duck_table_dist))
+    env = make_env(env_aow.TASK_DUCK, 1, table_dist=(s.duck_table_dist, s.duck_table_dist))
     prob, z, h, q, hist = plan_duck(env.cfg, s)
     env.reset()
     ctl = Tracker(1, env.cfg, s)
@@ -523,7 +524,6 @@ def policy_standup(ckpt: str, s: GenSettings = S) -> md.Clip:
     """Record the stand-up of a trained policy (the paper's route, Sec. III-B): run the
     stand-up task deterministically, keep frames from 0.5 s (after the reset's drop) until the
     robot has stood for standup_hold_s."""
-    import env_aow
     import multiamp
     from ppo import PPO
     state, cfg = multiamp.load_agent(Path(ckpt))
@@ -557,18 +557,10 @@ def make_standup(ckpt: str | None = None, s: GenSettings = S):
     sit.name = "sitdown.json"
     md.save_clip(sit, DATA / "sitdown.json")
     f = clip.frames
-    w = f[:, 2:3] + np.einsum("fij,fkj->fki", _rot_of(f[:, 3:7]), f[:, 45:57].reshape(-1, 4, 3))[..., 2]
+    w = f[:, 2:3] + np.einsum("fij,fkj->fki", rot_matrix(f[:, 3:7]), f[:, 45:57].reshape(-1, 4, 3))[..., 2]
     print(f"standup ({'kinematic stand-in' if ckpt is None else ckpt}): {clip.num_frames} frames, "
           f"base height {f[0, 2]:.3f} -> {f[-1, 2]:.3f} m, lowest front wheel centre {w[:, :2].min():.3f} m; "
           f"sitdown = its reversal")
-
-
-def _rot_of(quat):
-    """World-from-base rotation matrices of xyzw quaternions. (F, 4) -> (F, 3, 3)"""
-    x, y, z, w = quat.T
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
 
 
 
@@ -585,18 +577,6 @@ def place(cid, body, frame):
         pb.resetJointState(body, j, float(v), physicsClientId=cid)
 
 
-def duck_table(cid, env_cfg=None, s: GenSettings = S):
-    """The duck task's table (env_aow.EnvConfig defaults) as a static box; -> body id."""
-    import pybullet as pb
-    import env_aow
-    cfg = env_cfg or env_aow.EnvConfig()
-    half = [v / 2 for v in cfg.table_size]
-    centre = [s.duck_table_dist + half[0], 0.0, cfg.table_clearance + half[2]]
-    return pb.createMultiBody(0, pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid),
-                              pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.6, 0.5, 0.4, 1],
-                                                   physicsClientId=cid), centre, physicsClientId=cid)
-
-
 def render_strip(clip: md.Clip, path: Path, table: bool, n: int = 5, width: int = 200, height: int = 150):
     """n frames evenly spread over the clip, seen from the robot's left, one PNG."""
     import pybullet as pb
@@ -607,8 +587,10 @@ def render_strip(clip: md.Clip, path: Path, table: bool, n: int = 5, width: int 
     try:
         pb.createMultiBody(0, pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid), physicsClientId=cid)
         body = pb.loadURDF(str(URDF), physicsClientId=cid)
-        if table:
-            duck_table(cid)
+        if table:             # the env's duck table (EnvConfig defaults) duck_table_dist ahead
+            size, clearance = env_aow.EnvConfig().table_size, env_aow.EnvConfig().table_clearance
+            duck_table(cid, size, [S.duck_table_dist + size[0] / 2, 0.0, clearance + size[2] / 2],
+                       rgba=[0.6, 0.5, 0.4, 1])
         images = []
         for k in np.linspace(0, clip.num_frames - 1, n).round().astype(int):
             f = clip.frames[k]

@@ -4,7 +4,6 @@ Hand-computed values carry their arithmetic; independent references are motion_d
 phi_of_frames (quaternion code written apart from env_aow.rot_matrix) and the URDF
 geometry worked out by hand. Few robots, in-process worlds (num_workers=0) where possible.
 """
-import ast
 import math
 import sys
 from pathlib import Path
@@ -49,20 +48,6 @@ def set_state(env, i, base_pos=None, base_quat=None, lin_vel=None, ang_vel=None,
     w.qd_prev[i] = w.qd[i]
 
 
-def test_imports_only_allowed_modules():
-    tree = ast.parse((ROOT / "env_aow.py").read_text())
-    names = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            names.add(node.module.split(".")[0])
-    allowed = {"numpy", "torch", "pybullet", "motion_data"} | set(sys.stdlib_module_names)
-    assert names <= allowed, names - allowed
-    assert "motion_data" in names                                  # phi comes from there
-    assert "def phi(" not in (ROOT / "env_aow.py").read_text()     # and is not re-defined
-
-
 def test_shapes_dtypes_and_reward_bookkeeping():
     env = make(n=3)
     obs = env.reset()
@@ -91,6 +76,34 @@ def test_shapes_dtypes_and_reward_bookkeeping():
     assert ex["rew_terms"]["height"][2].item() == pytest.approx(3 * 0.02 * h, rel=1e-5)
     assert ex["rew_terms"]["duck"][1].item() == pytest.approx(2 * 0.02 * math.exp(-0.8 * abs(s["goal_dx"][1].item())), rel=1e-5)
     assert all(torch.isfinite(v.float()).all() for v in s.values())
+    env.close()
+
+
+def test_named_tasks_styles_and_phases_match_the_names():
+    assert [AowEnv.TASK_NAMES[i] for i in (env_aow.TASK_WALK, env_aow.TASK_DUCK, env_aow.TASK_STANDUP)] \
+        == ["walk", "duck", "standup"] and env_aow.NUM_TASKS == len(AowEnv.TASK_NAMES)
+    styles = (env_aow.STYLE_WALK, env_aow.STYLE_DUCK, env_aow.STYLE_STAND, env_aow.STYLE_SIT)
+    assert [AowEnv.STYLE_NAMES[i] for i in styles] == ["walk", "duck", "stand", "sit"]
+    assert env_aow.NUM_STYLES == len(AowEnv.STYLE_NAMES) == env_aow.STYLE_ONE_HOT.shape[1]
+    # each task's own style carries the task's name, the stand-up's before the sit command
+    assert [AowEnv.STYLE_NAMES[c] for c in env_aow.TASK_STYLE] == ["walk", "duck", "stand"]
+    assert (env_aow.PHASE_WALK_PREFIX, env_aow.PHASE_BEFORE_STAND, env_aow.PHASE_STOOD,
+            env_aow.PHASE_SIT) == (-1, 0, 1, 2)                       # the module doc's values
+
+
+def test_world_step_runs_its_stages_in_legged_gyms_order():
+    env = make(n=1, weights=(1, 0, 0))
+    env.reset()
+    (w,) = env.worlds
+    calls = []
+    for name in ("_apply_actions", "_pushes", "_physics", "_read", "_check_blowups", "_check_termination",
+                 "_compute_reward", "_update_counters", "_outputs", "_reset_ended"):
+        method = getattr(w, name)
+        setattr(w, name, lambda *a, _m=method, _n=name: calls.append(_n) or _m(*a))
+    env.step(zeros(env))
+    assert calls == ["_apply_actions", "_pushes", "_physics", "_read", "_check_blowups", "_check_termination",
+                     "_compute_reward", "_update_counters", "_outputs", "_reset_ended"]
+    assert w.timing()["busy_s"] >= w.timing()["pd_s"] >= w.timing()["sim_s"] > 0    # nested timers
     env.close()
 
 
@@ -254,7 +267,7 @@ def test_standing_means_on_the_hind_wheels_only():
                                ([lh_wheel, rh_wheel, lf_wheel], False)):   # a front wheel down (f)
         w.ground[0] = False
         w.ground[0, touching] = True
-        w._derive()
+        w._derive_state()
         assert w.alpha[0] == pytest.approx(0.0, abs=1e-6)
         assert bool(w.standing[0]) == standing, touching
     env.close()

@@ -1,8 +1,9 @@
 """The design card's promises about the layout: flat concept files, each copyable alone.
 
-A concept file may import only what its docstring allows (STYLE.md habit 5): ppo.py and
-discriminator.py torch + the standard library, motion_data.py numpy (+ torch), env_aow.py
-adds pybullet and motion_data (for the one phi definition), multiamp.py wires them all.
+A concept file may import only what its docstring allows: ppo.py and discriminator.py torch
++ the standard library, motion_data.py numpy (+ torch), env_aow.py adds pybullet and
+motion_data (for the one phi definition), evaluate.py needs env_aow and ppo (not multiamp),
+multiamp.py wires them all.
 """
 import ast
 import pathlib
@@ -16,8 +17,9 @@ THIRD_PARTY = {
     "discriminator.py": {"torch"},
     "motion_data.py": {"numpy", "torch"},
     "env_aow.py": {"numpy", "torch", "pybullet", "pybullet_data", "motion_data"},
-    "multiamp.py": {"numpy", "torch", "tqdm", "matplotlib", "PIL", "env_aow", "ppo",
-                    "discriminator", "motion_data"},
+    "evaluate.py": {"numpy", "torch", "matplotlib", "PIL", "env_aow", "ppo"},
+    "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "ppo", "discriminator", "motion_data",
+                    "evaluate"},
 }
 
 

@@ -3,7 +3,8 @@ phi of hand-set frames and the transition sampler.
 
 References used: closed forms (slerp midpoints, gravity in a pitched base), an analytic
 trajectory whose velocities are known exactly (to check finite differences and reversal),
-binomial statistics for the sampler, and the two public motion files in ../shared.
+binomial statistics for the sampler, and a file in the public 19-column pose-only layout
+(motion_imitation's dog_*.txt convention: root position, quaternion xyzw, 12 leg angles).
 """
 import json
 import math
@@ -19,8 +20,6 @@ sys.path.insert(0, str(ROOT))  # so plain `pytest` finds the flat layout too
 
 import motion_data as md  # noqa: E402
 from motion_data import FRAME_SLICES as S  # noqa: E402
-
-PUBLIC_DIR = ROOT.parent / "shared" / "motion-examples"
 
 
 # ---------------------------------------------------------------------------------------
@@ -345,10 +344,21 @@ def test_sampler_next_state_is_one_step_later():
 # ---------------------------------------------------------------------------------------
 # The public files: they load and validate, and cannot become phi of our robot
 # ---------------------------------------------------------------------------------------
-@pytest.mark.skipif(not PUBLIC_DIR.is_dir(), reason="../shared/motion-examples is not in this clone")
+def public_clip(path: Path, frames: int) -> Path:
+    """A pace-like clip in the public layout: trunk 0.45 m high, upright, legs on sines."""
+    rows = []
+    for k in range(frames):
+        legs = [0.1 * math.sin(2 * math.pi * k / frames + j) for j in range(12)]
+        rows.append([0.01 * k, 0.0, 0.45, 0.0, 0.0, 0.0, 1.0] + legs)
+    path.write_text(json.dumps({"LoopMode": "Wrap", "FrameDuration": 0.01667,
+                                "EnableCycleOffsetPosition": True, "Frames": rows}))
+    return path
+
+
 @pytest.mark.parametrize("name,frames", [("dog_pace.txt", 39), ("dog_trot.txt", 33)])
-def test_public_files_load_but_phi_is_refused(name, frames):
-    clip = md.load_clip(PUBLIC_DIR / name)
+def test_public_files_load_but_phi_is_refused(tmp_path, name, frames):
+    path = public_clip(tmp_path / name, frames)
+    clip = md.load_clip(path)
     assert clip.layout == "public" and clip.pose_only and clip.frames.shape == (frames, 19)
     assert clip.frame_duration == 0.01667 and clip.loop_mode == "Wrap"
     assert np.allclose(np.linalg.norm(clip.frames[:, 3:7], axis=1), 1, atol=1e-3)
@@ -360,4 +370,4 @@ def test_public_files_load_but_phi_is_refused(name, frames):
     with pytest.raises(ValueError, match="pose-only"):
         md.phi_of_frames(clip.frames)
     with pytest.raises(md.MotionFileError, match=f"{name}: Frames, frame 0: has 19 columns, expected 57"):
-        md.load_clip(PUBLIC_DIR / name, layout="aow")
+        md.load_clip(path, layout="aow")

@@ -142,7 +142,7 @@ def test_task_weight_vector_of_wrong_length_is_refused():
 
 
 def test_style_with_data_but_no_task_is_refused():
-    cfg = multiamp.PRESETS["walk_only"]()
+    cfg = multiamp.build_config("walk_only")[0]
     cfg.clips["duck"] = ("data/duck.json",)        # duck data, but the duck task has weight 0
     with pytest.raises(multiamp.ConfigError, match="style 'duck' has motion data but no task"):
         multiamp.check_tasks(cfg, TASKS, STYLES)
@@ -169,35 +169,105 @@ def test_missing_clip_files_are_named(tmp_path):
 
 def test_every_experiment_preset_uses_only_styles_of_its_tasks():
     for name in ("standup_only", "duck_only", "walk_only", "walk_standup", "walk_duck", "all"):
-        cfg = multiamp.PRESETS[name]()
+        cfg = multiamp.build_config(name)[0]
         multiamp.check_tasks(cfg, TASKS, STYLES)   # raises if a style with data has no task
-    assert set(multiamp.PRESETS["standup_only"]().clips) == {"sit"}
-    assert set(multiamp.PRESETS["all"]().clips) == {"walk", "duck", "sit"}
+    assert set(multiamp.build_config("standup_only")[0].clips) == {"sit"}
+    assert set(multiamp.build_config("all")[0].clips) == {"walk", "duck", "sit"}
 
 
 def test_set_overrides_nested_fields_and_names_unknown_keys():
-    cfg = multiamp.PRESETS["duck_only"]()
+    cfg = multiamp.build_config("duck_only")[0]
     for item in ("env.table_terminates=false", "disc.style_weight=0.1", "ppo.num_steps=12",
-                 "task_weights=[0, 1, 2]", "run_name=abc"):
-        multiamp.apply_setting(cfg, item)
+                 "task_weights=[0, 1, 2]", "run_name=abc", "env.weights.torque=-2e-5"):
+        multiamp.apply_setting(cfg, *multiamp.parse_setting(item))
     assert cfg.env["table_terminates"] is False and cfg.disc.style_weight == 0.1
     assert cfg.ppo.num_steps == 12 and cfg.task_weights == (0, 1, 2) and cfg.run_name == "abc"
     assert cfg.env["walk_prefix_s"] == (0.0, 0.0)            # the preset's other env settings stay
-    for bad in ("env.no_such_field=1", "ppo.nope=1", "iterations", "other.iterations=3"):
-        with pytest.raises(multiamp.ConfigError, match="expected KEY=VALUE"):
-            multiamp.apply_setting(cfg, bad)
+    # one reward weight changes, the preset's others stay, the rest keep EnvConfig's
+    assert cfg.env["weights"]["torque"] == -2e-5 and cfg.env["weights"]["dof_acc"] == -2.5e-7
+    assert cfg.env["weights"]["lin_vel"] == 1.5
+    for bad in ("env.no_such_field=1", "ppo.nope=1", "other.iterations=3", "env.weights.nope=1"):
+        with pytest.raises(multiamp.ConfigError, match="names no setting"):
+            multiamp.apply_setting(cfg, *multiamp.parse_setting(bad))
+    with pytest.raises(multiamp.ConfigError, match="expected KEY=VALUE"):
+        multiamp.parse_setting("iterations")
+
+
+@pytest.mark.parametrize("item, message", [
+    ("ppo.learning_rate=abc", "expected a float"), ("iterations=1.5", "expected a int"),
+    ("env.table_terminates=1", "expected a bool"), ("ppo.actor_hidden=64", "expected a tuple"),
+    ("iterations=0", ">= 1"), ("device=tpu", "not a torch device")])
+def test_a_setting_of_the_wrong_type_or_range_is_refused_before_training(item, message):
+    with pytest.raises(multiamp.ConfigError, match=message):
+        multiamp.build_config("smoke", sets=[item])
+
+
+def test_an_int_widens_to_a_float_setting():
+    cfg = multiamp.build_config("smoke", sets=["ppo.learning_rate=1"])[0]
+    assert cfg.ppo.learning_rate == 1.0 and isinstance(cfg.ppo.learning_rate, float)
+
+
+def test_every_preset_entry_changes_its_base_and_names_a_reason():
+    # a preset that repeats a default (or its base's value) hides what it really changes
+    for name, preset in multiamp.PRESETS.items():
+        base = multiamp.build_config(preset["base"])[0] if "base" in preset else multiamp.TrainConfig()
+        for key, (value, why) in preset["set"].items():
+            assert multiamp.setting_default(base, key) != value, (name, key)
+            assert why.strip(), (name, key)
+
+
+def test_show_prints_every_setting_with_its_source():
+    cfg, sources = multiamp.build_config("paper", flags={"seed": 4}, sets=["ppo.gamma=0.98"])
+    text = multiamp.show(cfg, sources)
+    lines = {line.split()[0]: line for line in text.splitlines()[2:]}
+    assert "preset paper: D14" in lines["iterations"] and "1400" in lines["iterations"]
+    assert "preset all: D5" in lines["disc.input_noise"]
+    assert lines["seed"].split()[1:] == ["4", "--seed"]
+    assert lines["ppo.seed"].split()[1] == "4"                # PPO's seed follows seed
+    assert lines["ppo.gamma"].split()[1:] == ["0.98", "--set"]
+    assert lines["ppo.lam"].split()[1:] == ["0.95", "default"]
+    assert lines["env.weights.dof_acc"].split()[1] == "-2.5e-07"
+    assert "env.kp" in lines and "env.weights.sit_dof_pos" in lines   # EnvConfig's defaults too
+    assert len(lines) == len(multiamp.all_settings(cfg))
+
+
+def test_train_help_shows_the_values_paper_runs():
+    import contextlib
+    import io
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), pytest.raises(SystemExit):
+        multiamp.main(["train", "-h"])
+    assert "`paper`: 1400" in " ".join(out.getvalue().split())
 
 
 # ---- the program itself, on the wheeled ANYmal: smoke preset, resume, eval, play ----
-def run_cli(*args, timeout=240):
+def run_cli(*args, timeout=240, program="multiamp.py"):
     import subprocess
     import sys
     from pathlib import Path
     root = Path(__file__).resolve().parents[1]
-    proc = subprocess.run([sys.executable, str(root / "multiamp.py"), *args], cwd=root,
+    proc = subprocess.run([sys.executable, str(root / program), *args], cwd=root,
                           capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     return proc
+
+
+PINNED = Path(__file__).with_name("smoke_metrics.csv")
+
+
+def assert_pinned_smoke_metrics(rows):
+    """`train --preset smoke` (seed 1) gives the rows of tests/smoke_metrics.csv, timing
+    columns aside: a change that alters training shows here. To accept a deliberate
+    change, copy the new run's metrics.csv over the file and say why in the commit."""
+    with open(PINNED) as f:
+        pinned = list(csv.DictReader(f))
+    assert len(rows) == len(pinned)
+    for row, want in zip(rows, pinned):
+        keys = sorted(k for k in want if not k.startswith("time/"))
+        assert sorted(k for k in row if not k.startswith("time/")) == keys
+        for k in keys:
+            assert float(row[k]) == pytest.approx(float(want[k]), rel=1e-6, abs=1e-9), \
+                (row["iteration"], k, row[k], want[k])
 
 
 @pytest.mark.slow
@@ -213,6 +283,12 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
                 "style/walk/reward", "losses/value", "policy/learning_rate"):
         assert key in rows[0], key
     assert list((run_dir / "tb").glob("events.out.tfevents.*")), "no TensorBoard events"
+    assert_pinned_smoke_metrics(rows)
+    # config.json records what ran: PPO's seed is the run's, every env setting is there
+    ran = json.loads((run_dir / "config.json").read_text())
+    assert ran["seed"] == ran["ppo"]["seed"] == 1 and ran["preset"] == "smoke"
+    assert ran["env"]["num_workers"] == 1 and ran["env"]["kp"] == 80.0
+    assert ran["env"]["weights"]["dof_acc"] == -2.5e-7
     assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["iteration"] == 3
 
     # a second `train` on the same run refuses to overwrite it ...
@@ -230,12 +306,13 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
         assert proc.returncode == 2 and "num_envs is 8" in proc.stderr, (change, proc.stderr[-500:])
     # ... and --resume continues at iteration 4, with a --set change recorded in config.json
     run_cli("train", "--preset", "smoke", "--runs-dir", runs, "--run-name", "s", "--resume",
-            "--iterations", "4", "--no-eval", "--set", "late_style_weight=[3, 0.5]")
-    assert json.loads((run_dir / "config.json").read_text())["late_style_weight"] == [3, 0.5]
+            "--iterations", "4", "--no-eval", "--set", "disc.style_weight=0.02")
+    assert json.loads((run_dir / "config.json").read_text())["disc"]["style_weight"] == 0.02
     with open(run_dir / "metrics.csv") as f:
         assert [float(r["iteration"]) for r in csv.DictReader(f)] == [1, 2, 3, 4]
 
-    out = run_cli("eval", "--checkpoint", str(run_dir / "checkpoint.pt"), "--robots", "2").stdout
+    out = run_cli("eval", "--checkpoint", str(run_dir / "checkpoint.pt"), "--robots", "2",
+                  program="evaluate.py").stdout
     table = json.loads((run_dir / "eval.json").read_text())
     for skill in ("walk", "duck", "standup", "sitdown", "switch_walk_to_duck"):
         assert skill in table and skill in out, skill
@@ -251,7 +328,7 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
     # the lowest base height of a duck episode: above the ground, below the 2 m drop height
     assert 0.0 < table["duck"]["lowest_base_m"] < 2.0
 
-    run_cli("play", "--runs-dir", runs, "--run-name", "s")
+    run_cli("play", "--runs-dir", runs, "--run-name", "s", program="evaluate.py")
     gif = run_dir / "play.gif"
     assert gif.exists() and gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
     assert (run_dir / "curves.png").exists() and (run_dir / "policy.pt").exists()
@@ -281,53 +358,6 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
     assert "interrupted: checkpoint at iteration" in err
     state = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)
     assert 2 <= state["iteration"] < 1000
-
-
-def test_standup_metrics_on_hand_made_records():
-    import numpy as np
-    T, N, dt = 10, 3, 0.1
-    f = lambda v=0.0: np.full((T, N), v)                                   # noqa: E731
-    s = {"phase": f(0).astype(int), "standing": f(0).astype(bool), "front_contact": f(1).astype(bool),
-         "alpha": f(1.5), "nav_error": f(0.2), "base_vz": f(0.1), "knee_torque": np.full((T, N, 4), 5.0)}
-    alive = f(1).astype(bool)
-    # robot 0: stands at t = 2..5, drives (phase 1) from t = 3, sit command at t = 6, front
-    # wheels down again at t = 7 with a vertical speed of 0.8 m/s and a knee torque of 30 Nm
-    s["phase"][3:6, 0], s["phase"][6:, 0] = 1, 2
-    s["standing"][2:6, 0] = True
-    s["front_contact"][2:7, 0] = False
-    s["base_vz"][7, 0], s["knee_torque"][8, 0, 2] = -0.8, 30.0
-    # robot 1: never stands, falls at t = 4;  robot 2: stands at t = 3 only, falls at t = 5
-    alive[5:, 1] = False
-    s["standing"][3, 2], s["phase"][3:, 2], s["front_contact"][3, 2] = True, 1, False
-    alive[6:, 2] = False
-    fell = np.array([False, True, True])
-    stand, sit = multiamp.standup_metrics(s, alive, fell, dt)
-    assert stand["stand_rate"] == pytest.approx(2 / 3)          # robots 0 and 2 stood
-    assert stand["success_rate"] == pytest.approx(1 / 3)        # robot 2 fell before "sit"
-    assert stand["stand_duration_s"] == pytest.approx((4 + 0 + 1) / 3 * 0.1)
-    assert stand["two_wheel_tracking_error_m_s"] == pytest.approx(0.2)
-    assert sit["success_rate"] == pytest.approx(1 / 2)          # robot 0 of the two that stood
-    assert sit["peak_vertical_speed_m_s"] == pytest.approx(0.8)  # max |vz| over t = 2..12
-    assert sit["peak_knee_torque_Nm"] == pytest.approx(30.0)
-
-
-def test_late_style_weight_changes_the_style_reward_from_its_iteration_on(tmp_path):
-    torch.set_num_threads(1)
-    cfg = small_config(iterations=3)
-    # style_weight_at counts iterations from 0: (2, 0.0) means the third iteration on
-    cfg.late_style_weight = (2, 0.0)
-    assert [multiamp.style_weight_at(cfg, it) for it in (0, 1, 2, 5)] == \
-        [cfg.disc.style_weight] * 2 + [0.0, 0.0]
-    multiamp.learn(PointMassEnv(16), [motion_sampler(0), None], cfg, tmp_path, progress=False)
-    with open(tmp_path / "metrics.csv") as f:
-        given = [float(r["style/circle/rollout_reward"]) for r in csv.DictReader(f)]
-    # softplus(D) > 0 for any D, so weight > 0 pays a positive style reward, weight 0 none
-    assert given[0] > 0 and given[1] > 0 and given[2] == 0.0, given
-    assert cfg.disc.style_weight == small_config(1).disc.style_weight   # the config is untouched
-    for bad in ((1,), (-1, 0.5), (3, -0.1)):
-        cfg.late_style_weight = bad
-        with pytest.raises(multiamp.ConfigError, match="late_style_weight"):
-            multiamp.check_settings(cfg)
 
 
 def test_prefix_ends_cut_the_returns_that_reach_ppo(tmp_path, monkeypatch):

@@ -1,7 +1,6 @@
 """Tests of ppo.py: hand-computed GAE and losses, checks against independent references
 (an explicit-sum GAE, torch.distributions, pooled statistics), and a short real run of PPO
 on a point-mass task defined here in pure torch."""
-import ast
 import io
 import math
 import pathlib
@@ -15,7 +14,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ppo import (  # noqa: E402
-    CPU_HIDDEN, PPO, Act, ObsNormalizer, PPOConfig, adaptive_lr, bootstrap_time_outs,
+    PPO, Act, ObsNormalizer, PPOConfig, adaptive_lr, bootstrap_time_outs,
     compute_gae, export_actor, gaussian_entropy, gaussian_kl, gaussian_log_prob,
     surrogate_loss, value_loss,
 )
@@ -91,17 +90,6 @@ def small_cfg(**kw):
 
 
 # ---------------------------------------------------------------------------------------
-def test_imports_only_torch_and_stdlib():
-    tree = ast.parse((ROOT / "ppo.py").read_text())
-    roots = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            roots |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            roots.add(node.module.split(".")[0])
-    assert roots - {"torch"} <= set(sys.stdlib_module_names) | {"__future__"}, roots
-
-
 def test_config_defaults_follow_legged_gym():
     cfg = PPOConfig()
     assert (cfg.num_steps, cfg.num_epochs, cfg.num_minibatches) == (24, 5, 4)
@@ -109,7 +97,6 @@ def test_config_defaults_follow_legged_gym():
     assert (cfg.gamma, cfg.lam, cfg.clip_param) == (0.99, 0.95, 0.2)
     assert (cfg.value_coef, cfg.entropy_coef, cfg.max_grad_norm, cfg.init_std) == (1.0, 0.01, 1.0, 1.0)
     assert tuple(cfg.actor_hidden) == tuple(cfg.critic_hidden) == (512, 256, 128)
-    assert tuple(CPU_HIDDEN) == (256, 128, 64)
 
 
 # --- GAE ---------------------------------------------------------------------------------
@@ -294,7 +281,7 @@ def test_entropy_bonus_widens_the_policy():
 
 
 # --- observation normaliser --------------------------------------------------------------
-def test_normalizer_matches_pooled_statistics_and_freezes():
+def test_normalizer_matches_pooled_statistics():
     g = torch.Generator().manual_seed(5)
     chunks = [torch.randn(n, 3, generator=g) * torch.tensor([1.0, 5.0, 0.1]) + 7.0
               for n in (1, 13, 40)]
@@ -307,10 +294,7 @@ def test_normalizer_matches_pooled_statistics_and_freezes():
     assert int(norm.count) == 54
     x = torch.randn(4, 3, generator=g)
     torch.testing.assert_close(norm(x), (x - data.mean(0)) / (data.std(0, unbiased=False) + 1e-2))
-    assert {"mean", "var", "count", "frozen"} <= set(norm.state_dict())
-    norm.frozen.fill_(True)
-    norm.update(torch.full((10, 3), 100.0))
-    torch.testing.assert_close(norm.mean, data.mean(0))
+    assert {"mean", "var", "count"} <= set(norm.state_dict())    # saved with the model
 
 
 def test_normalizer_updates_only_in_train_mode_and_stored_log_probs_are_consistent():

@@ -1,0 +1,274 @@
+"""Using a trained Multi-AMP policy: the skills table, a GIF of the showcase, plots, export.
+
+Paper: Vollenweider et al., arXiv:2203.14912. Sec. III: the skills a policy must show
+(walk with velocity tracking, duck under a table, stand up on the hind wheels, drive on
+two wheels, sit down again) and the selector switches between them; Sec. III-B: the
+sit-down's touchdown, gentler with the reversed stand-up as its prior.
+
+  eval   fixed-seed episodes of every skill the run trained -> a table and eval.json
+  play   a scripted tour of the selector changes -> play.gif, curves.png, policy.pt
+
+Shell: python evaluate.py eval --checkpoint runs/paper/checkpoint.pt [--robots 32]
+       python evaluate.py play --run-name paper
+A checkpoint carries its settings (multiamp.py writes them), so this file needs only
+env_aow.py and ppo.py beside it. Every robot is scored on its FIRST episode, under the
+policy's mean action, with pushes off.
+Imports: numpy, torch, matplotlib, pillow, env_aow, ppo.
+Dimensions: T steps, N robots.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import env_aow
+from env_aow import PHASE_SIT, PHASE_STOOD
+from ppo import PPO, PPOConfig, export_actor
+
+ROOT = Path(__file__).resolve().parent
+
+
+class EvalError(ValueError):
+    """A checkpoint or run that cannot be evaluated; one line, naming the file."""
+
+
+def load_run(path: Path):
+    """(checkpoint state, its settings as a dict) of a multiamp.py checkpoint."""
+    if not Path(path).is_file():
+        raise EvalError(f"no checkpoint at {path}; train first (`make train`)")
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    return state, state["config"]
+
+
+def policy_in_env(state, config: dict, **env_overrides):
+    """A fresh AoW environment and the checkpoint's policy in evaluation mode."""
+    env_cfg = {**config["env"], "pushes": False, **env_overrides}
+    env_cfg["num_workers"] = min(env_cfg.get("num_workers", 2), env_cfg["num_envs"])
+    env = env_aow.AowEnv(env_aow.EnvConfig(**env_cfg))
+    ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["ppo"].items()})
+    agent = PPO(env.num_obs, env.num_actions, env.num_envs, ppo)
+    agent.load_state_dict(state["ppo"])
+    agent.eval_mode()
+    return env, agent
+
+
+def run_episodes(agent, env, max_steps: int):
+    """Every robot's FIRST episode under the deterministic policy; per-step state records.
+
+    Returns (states: dict key -> (T, N) or (T, N, k) arrays, alive: (T, N) bool with the
+    steps each robot was still in its first episode, fell: (N,) bool).
+    """
+    obs = env.reset()
+    alive, fell = torch.ones(env.num_envs, dtype=torch.bool), torch.zeros(env.num_envs, dtype=torch.bool)
+    records, alive_t = defaultdict(list), []
+    for _ in range(max_steps):
+        obs, _, dones, extras = env.step(agent.act_inference(obs))
+        alive_t.append(alive.clone())
+        for key, value in extras["state"].items():
+            records[key].append(torch.as_tensor(value).clone())
+        records["style"].append(extras["style"].clone())
+        fell |= alive & dones & ~extras["time_outs"]
+        alive &= ~dones
+        if not alive.any():
+            break
+    return ({k: torch.stack(v).numpy() for k, v in records.items()},
+            torch.stack(alive_t).numpy(), fell.numpy())
+
+
+def mean_or_nan(x: np.ndarray) -> float:
+    return float(x.mean()) if x.size else float("nan")
+
+
+def walk_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float) -> dict:
+    """Velocity tracking after the first second (which starts from rest), falls, posture."""
+    settled = alive.copy()
+    settled[: int(1.0 / dt)] = False
+    back = s["command"][..., 0] < 0                      # (T, N) commanded backwards
+    return {"lin_vel_error_m_s": float(s["lin_vel_error"][settled].mean()),
+            "ang_vel_error_rad_s": float(s["ang_vel_error"][settled].mean()),
+            "fall_rate": float(fell.mean()),
+            # the same error split by the sign of the commanded vx
+            "lin_vel_error_forward_m_s": mean_or_nan(s["lin_vel_error"][settled & ~back]),
+            "lin_vel_error_backward_m_s": mean_or_nan(s["lin_vel_error"][settled & back]),
+            # the walk clips drive at 0.639 m (data/README.md): lower is a crouch
+            "mean_base_height_m": float(s["base_height"][settled].mean())}
+
+
+def duck_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float) -> dict:
+    """Success: past the goal behind the table without touching it and without a fall."""
+    touched = (s["table_contact"] & alive).any(0)
+    reached = ((s["goal_dx"] <= 0.0) & alive).any(0)
+    return {"success_rate": float((reached & ~touched & ~fell).mean()),
+            "touched_table": float(touched.mean()), "fall_rate": float(fell.mean()),
+            # how deep it crouched: the lowest base height, mean over robots
+            "lowest_base_m": float(np.where(alive, s["base_height"], np.inf).min(0).mean())}
+
+
+def standup_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float):
+    """Stand-up and sit-down rows of the table from the records of run_episodes.
+
+    s: key -> (T, N) per-step state of env_aow (phase: env_aow.PHASE_*);
+    alive: (T, N) steps of each robot's first episode; fell: (N,) it ended by a failure.
+    """
+    N = alive.shape[1]
+    last = s["phase"][np.maximum(alive.sum(0) - 1, 0), np.arange(N)]       # (N,) at its end
+    standing = s["standing"] & alive & (s["phase"] < PHASE_SIT)            # (T, N) before sit
+    stood, drive = standing.any(0), standing & (s["phase"] == PHASE_STOOD)
+    nan = float("nan")
+    stand = {"stand_rate": float(stood.mean()),
+             # a switch ends in the new skill: it stood and did not fall before the sit command
+             "success_rate": float((stood & ~(fell & (last < PHASE_SIT))).mean()),
+             "stand_duration_s": float(standing.sum(0).mean() * dt),
+             "two_wheel_tracking_error_m_s": float(s["nav_error"][drive].mean()) if drive.any() else nan}
+    # sit-down: back on four wheels (front contact, trunk within 30 deg of level) at the end
+    # of an episode that did not fall; touchdown = the front wheels' first contact after the
+    # sit command, peaks over +-0.1 s around it while the robot is still in that episode
+    sat = stood & ~fell & (s["phase"][-1] == PHASE_SIT) & s["front_contact"][-1] \
+        & (s["alpha"][-1] > math.radians(60.0))
+    sitting = (s["phase"] == PHASE_SIT) & alive
+    touch = sitting[1:] & s["front_contact"][1:] & ~s["front_contact"][:-1]    # (T-1, N)
+    vz, knee = [], []
+    for robot in np.flatnonzero(stood & touch.any(0)):
+        step = int(np.argmax(touch[:, robot])) + 1
+        window = slice(max(step - 5, 0), step + 6)
+        vz.append(np.abs(s["base_vz"][window, robot][alive[window, robot]]).max())
+        knee.append(np.abs(s["knee_torque"][window, robot][alive[window, robot]]).max())
+    sit = {"success_rate": float(sat.sum() / stood.sum()) if stood.any() else nan,
+           "peak_vertical_speed_m_s": float(np.mean(vz)) if vz else nan,
+           "peak_knee_torque_Nm": float(np.mean(knee)) if knee else nan}
+    return stand, sit
+
+
+def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
+    """The skills table of the README, written to <run>/eval.json beside the checkpoint."""
+    if episodes < 1:
+        raise EvalError(f"--robots {episodes}: evaluate at least one robot per skill")
+    state, config = load_run(path)
+    weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
+    table = {"checkpoint": str(path), "iteration": state["iteration"], "robots": episodes}
+
+    def episodes_of(task: str, **overrides):         # every robot on `task`
+        weights = tuple(float(t == task) for t in env_aow.AowEnv.TASK_NAMES)
+        env, agent = policy_in_env(state, config, num_envs=episodes, seed=seed, task_weights=weights,
+                                   **overrides)
+        try:
+            return (*run_episodes(agent, env, int(env.cfg.episode_s / env.dt) + 1), env.dt)
+        finally:
+            env.close()
+
+    if weight["walk"] > 0:
+        table["walk"] = walk_metrics(*episodes_of("walk"))
+    if weight["duck"] > 0:
+        for name, prefix in (("duck", 0.0), ("switch_walk_to_duck", 2.0)):
+            table[name] = duck_metrics(*episodes_of("duck", walk_prefix_s=(prefix, prefix)))
+    if weight["standup"] > 0:
+        # the sit command at 5 s for every robot, so a 2 s walk still leaves 3 s to stand
+        for name, prefix in (("standup", 0.0), ("switch_walk_to_stand", 2.0)):
+            records = episodes_of("standup", walk_prefix_s=(prefix, prefix), sit_time_s=(5.0, 5.0))
+            table[name], sit = standup_metrics(*records)
+            if name == "standup":
+                table["sitdown"] = sit
+                table["switch_stand_to_sit"] = {"success_rate": sit["success_rate"]}
+    (Path(path).parent / "eval.json").write_text(json.dumps(table, indent=2))
+    return table
+
+
+def format_eval(table: dict) -> str:
+    lines = [f"evaluation of {table['checkpoint']} (iteration {table['iteration']}, "
+             f"{table['robots']} robots per skill, fixed seed)"]
+    lines += [f"  {skill:22s} " + ", ".join(f"{k} {v:.3f}" for k, v in values.items())
+              for skill, values in table.items() if isinstance(values, dict)]
+    return "\n".join(lines)
+
+
+# ========== play: a scripted tour of the skills as a GIF, learning-curve plots, TorchScript
+PLOTS = (("train/reward", "train/task_reward", "train/style_reward"),
+         ("episode/stand_duration_s", "episode/length_s"), ("disc/walk/d_data", "disc/walk/d_policy",
+         "disc/duck/d_data", "disc/duck/d_policy", "disc/sit/d_data", "disc/sit/d_policy"),
+         ("rew/lin_vel", "rew/ang_vel", "rew/duck", "rew/alpha", "rew/track_lin", "rew/sit_down"))
+
+
+def plot_curves(run_dir: Path) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    with open(run_dir / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    fig, axes = plt.subplots(1, len(PLOTS), figsize=(5 * len(PLOTS), 3.5))
+    for ax, keys in zip(axes, PLOTS):
+        for key in keys:
+            pts = [(float(r["iteration"]), float(r[key])) for r in rows if r.get(key)]
+            if pts:
+                ax.plot(*zip(*pts), label=key)
+        ax.set_xlabel("iteration")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    out = run_dir / "curves.png"
+    fig.savefig(out, dpi=80)
+    plt.close(fig)
+    return out
+
+
+def play(path: Path, run_dir: Path) -> str:
+    """Robot 0 walks, then ducks under its table; robot 1 walks, stands up, drives on two
+    wheels and sits down: every selector change of the paper's showcase, as play.gif."""
+    from PIL import Image
+    state, config = load_run(path)
+    env, agent = policy_in_env(state, config, num_envs=2, seed=7, task_weights=(0.0, 1.0, 1.0),
+                               walk_prefix_s=(2.0, 2.0), sit_time_s=(5.0, 5.0))
+    frames, obs = [], env.reset()
+    finished = torch.zeros(env.num_envs, dtype=torch.bool)
+    try:
+        for step in range(int(env.cfg.episode_s / env.dt)):
+            obs, _, dones, extras = env.step(agent.act_inference(obs))
+            if step % 3 == 0:                                     # ~17 frames per second
+                frames.append(np.concatenate(env.render([0, 1]), axis=1))
+            finished |= dones
+            if finished.all():                                    # both episodes have ended
+                break
+    finally:
+        env.close()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    gif = run_dir / "play.gif"
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(gif, save_all=True, append_images=images[1:], duration=60, loop=0)
+    export_actor(agent, str(run_dir / "policy.pt"))
+    curves = plot_curves(run_dir) if (run_dir / "metrics.csv").exists() else None
+    return (f"wrote {gif} ({len(frames)} frames), {run_dir / 'policy.pt'} (TorchScript)"
+            + (f", {curves}" if curves else ""))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="evaluate.py", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    e = sub.add_parser("eval", help="fixed-seed episodes of every skill -> table, eval.json")
+    e.add_argument("--checkpoint", required=True)
+    e.add_argument("--robots", type=int, default=32, help="robots per skill")
+    p = sub.add_parser("play", help="scripted selector changes -> play.gif, curves.png, policy.pt")
+    p.add_argument("--run-name", default="paper")
+    p.add_argument("--checkpoint", default=None, help="default: runs/<run-name>/checkpoint.pt")
+    p.add_argument("--runs-dir", default=str(ROOT / "runs"))
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)          # the cores belong to the simulation workers
+    try:
+        if args.command == "eval":
+            print(format_eval(evaluate(Path(args.checkpoint), episodes=args.robots)))
+        else:
+            run_dir = Path(args.runs_dir) / args.run_name
+            print(play(Path(args.checkpoint) if args.checkpoint else run_dir / "checkpoint.pt", run_dir))
+        return 0
+    except EvalError as err:
+        print(f"evaluate: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""evaluate.py: the skills table from hand-made records, and clear errors.
+
+The end-to-end use (eval and play of a trained smoke run) is in test_multiamp.py, where
+the run is trained once.
+"""
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import evaluate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_standup_metrics_on_hand_made_records():
+    T, N, dt = 10, 3, 0.1
+    f = lambda v=0.0: np.full((T, N), v)                                   # noqa: E731
+    s = {"phase": f(0).astype(int), "standing": f(0).astype(bool), "front_contact": f(1).astype(bool),
+         "alpha": f(1.5), "nav_error": f(0.2), "base_vz": f(0.1), "knee_torque": np.full((T, N, 4), 5.0)}
+    alive = f(1).astype(bool)
+    # robot 0: stands at t = 2..5, drives (phase 1) from t = 3, sit command at t = 6, front
+    # wheels down again at t = 7 with a vertical speed of 0.8 m/s and a knee torque of 30 Nm
+    s["phase"][3:6, 0], s["phase"][6:, 0] = 1, 2
+    s["standing"][2:6, 0] = True
+    s["front_contact"][2:7, 0] = False
+    s["base_vz"][7, 0], s["knee_torque"][8, 0, 2] = -0.8, 30.0
+    # robot 1: never stands, falls at t = 4;  robot 2: stands at t = 3 only, falls at t = 5
+    alive[5:, 1] = False
+    s["standing"][3, 2], s["phase"][3:, 2], s["front_contact"][3, 2] = True, 1, False
+    alive[6:, 2] = False
+    fell = np.array([False, True, True])
+    stand, sit = evaluate.standup_metrics(s, alive, fell, dt)
+    assert stand["stand_rate"] == pytest.approx(2 / 3)          # robots 0 and 2 stood
+    assert stand["success_rate"] == pytest.approx(1 / 3)        # robot 2 fell before "sit"
+    assert stand["stand_duration_s"] == pytest.approx((4 + 0 + 1) / 3 * 0.1)
+    assert stand["two_wheel_tracking_error_m_s"] == pytest.approx(0.2)
+    assert sit["success_rate"] == pytest.approx(1 / 2)          # robot 0 of the two that stood
+    assert sit["peak_vertical_speed_m_s"] == pytest.approx(0.8)  # max |vz| over t = 2..12
+    assert sit["peak_knee_torque_Nm"] == pytest.approx(30.0)
+
+
+def test_walk_metrics_skip_the_first_second_and_split_by_direction():
+    T, N, dt = 100, 2, 0.02                           # 2 s; the first 50 steps start from rest
+    s = {"lin_vel_error": np.zeros((T, N)), "ang_vel_error": np.full((T, N), 0.3),
+         "command": np.zeros((T, N, 3)), "base_height": np.full((T, N), 0.6)}
+    s["lin_vel_error"][:50] = 9.0                     # ignored: inside the first second
+    s["lin_vel_error"][50:, 0], s["lin_vel_error"][50:, 1] = 0.1, 0.3
+    s["command"][:, 0, 0], s["command"][:, 1, 0] = 0.5, -0.5     # robot 1 backwards
+    alive, fell = np.ones((T, N), bool), np.array([False, True])
+    m = evaluate.walk_metrics(s, alive, fell, dt)
+    assert m["lin_vel_error_m_s"] == pytest.approx((0.1 + 0.3) / 2)
+    assert m["lin_vel_error_forward_m_s"] == pytest.approx(0.1)
+    assert m["lin_vel_error_backward_m_s"] == pytest.approx(0.3)
+    assert m["fall_rate"] == 0.5 and m["ang_vel_error_rad_s"] == pytest.approx(0.3)
+
+
+def test_duck_success_needs_the_goal_without_touch_or_fall():
+    T, N = 4, 3
+    s = {"table_contact": np.zeros((T, N), bool), "goal_dx": np.full((T, N), 1.0),
+         "base_height": np.full((T, N), 0.5)}
+    s["goal_dx"][3, :] = -0.1                         # all three pass the goal at the end
+    s["table_contact"][1, 1] = True                   # robot 1 touched the table
+    s["base_height"][2, 0] = 0.3                      # robot 0 crouched to 0.3 m
+    m = evaluate.duck_metrics(s, np.ones((T, N), bool), np.array([False, False, True]), 0.02)
+    assert m["success_rate"] == pytest.approx(1 / 3)  # robot 2 fell
+    assert m["touched_table"] == pytest.approx(1 / 3)
+    assert m["lowest_base_m"] == pytest.approx((0.3 + 0.5 + 0.5) / 3)
+
+
+@pytest.mark.parametrize("command", [["eval", "--checkpoint", "nowhere/checkpoint.pt"],
+                                     ["play", "--run-name", "no_such_run"]])
+def test_a_missing_checkpoint_is_one_clear_line(command):
+    proc = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *command], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("evaluate:")]
+    assert len(lines) == 1 and "checkpoint.pt" in lines[0] and "Traceback" not in proc.stderr
