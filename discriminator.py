@@ -93,6 +93,22 @@ class DiscConfig:
     still in the data against any exploration noise), so D stays graded instead of flat."""
 
 
+def check_disc_config(cfg: DiscConfig) -> None:
+    """Refuse a setting the discriminators cannot run with: ValueError naming field and range."""
+    rules = [(name, lambda v: v >= 1, ">= 1") for name in ("batch_size", "buffer_capacity")]
+    rules += [(name, lambda v: v > 0, "> 0") for name in ("learning_rate", "normalizer_clip",
+                                                          "normalizer_eps")]
+    rules += [(name, lambda v: v >= 0, ">= 0") for name in ("weight_decay", "head_weight_decay", "w_gp",
+              "style_weight", "n_updates", "input_noise")]
+    rules += [("reward", lambda v: v in ("amp_log", "lsgan"), "'amp_log' or 'lsgan'"),
+              ("hidden", lambda v: len(v) > 0 and all(isinstance(w, int) and w >= 1 for w in v),
+               "widths >= 1"),
+              ("normalizer_freeze_after", lambda v: v is None or v >= 1, "None or >= 1")]
+    for name, ok, allowed in rules:
+        if not ok(getattr(cfg, name)):
+            raise ValueError(f"{name}={getattr(cfg, name)!r}: must be {allowed}")
+
+
 # ---------------------------------------------------------------------------------------
 # The math: plain functions.
 # ---------------------------------------------------------------------------------------

@@ -38,6 +38,18 @@ walking prefix, PHASE_BEFORE_STAND (0) before the first stand, PHASE_STOOD (1) a
 PHASE_SIT (2) from the sit command on (walk and duck robots stay at 0 after any prefix).
 extras["prefix_ends"]: the last step of a walking prefix (the next one is under the task's
 selector); the training loop may end the walk's returns there (multiamp.py, cut_prefix_returns).
+Blow-ups (extras["blowups"], robots this step): a non-finite number read from Bullet (wheel motor
+torques included), the base or a leg joint beyond BLOWUP_LIMITS, a wheel far beyond Bullet's 100
+rad/s cap (a wheel at the cap obeys a legal action), or a non-finite action (zeroed before use,
+robots counted in extras["nonfinite_actions"]). Such a step fails with zero reward, the pair
+(phi_t, phi_t) and style_switched set, and the robot restarts in a newly loaded body (Bullet keeps
+a NaN in a velocity motor through resets): no NaN or inf reaches an output.
+
+Workers: each closes the parent's pipe ends it inherits and exits with the parent (Linux's
+parent-death signal, else a watchdog thread on the parent pid). A worker that dies, raises or
+sends nothing for worker_timeout_s makes the env stop every worker and raise WorkerError naming
+it, its pid and how it ended; close() never hangs. Builds of >= 1024 robots report progress on
+stderr.
 
 Left out: rough terrain and its curriculum (a plane; see World._derive_state), the learned
 actuator network (a first-order lag with latency stands in), GPU simulation.
@@ -47,12 +59,14 @@ P = 50 phi columns, C = 57 motion-frame columns.
 """
 from __future__ import annotations
 
+import ctypes
 import functools
 import math
 import multiprocessing as mp
 import os
 import signal
 import sys
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -90,11 +104,15 @@ FRONT_WHEELS = np.array([3, 7])
 TRUNK_COLS, LEG_COLS = [0, 1, 5, 9, 13], [2, 3, 6, 7, 10, 11, 14, 15]   # base + hips; thighs, shanks
 WHEEL_RADIUS = 0.1                                            # robot/aow.urdf
 STAND_ALPHA = math.radians(15.0)                              # "standing": alpha < 15 deg
-# a blown-up simulation: |base offset|, |v|, |w|, |qd| beyond these (m, m/s, rad/s, rad/s);
-# Bullet caps speeds at 100 m/s, rad/s
-BLOWUP_LIMITS = [1e3, 50, 80, 95]
+# a blown-up simulation: |base offset|, |v|, |w|, leg |qd|, wheel |qd| beyond these (m, m/s,
+# rad/s, rad/s, rad/s). Bullet caps joint speeds at 100 rad/s: a leg near the cap runs away,
+# a wheel at it obeys a legal action (clip_actions x wheel_vel_scale = 100 rad/s)
+BLOWUP_LIMITS = [1e3, 50, 80, 95, 150]
 # Bullet collision groups: ground 1, robots 2 (not in their own mask), j-th duck table 4 << j % 29
 GROUP_GROUND, GROUP_ROBOTS = 1, 2
+# workers: the parent checks a quiet worker's pulse this often (s); builds of at least this many
+# robots (~10 ms each) report progress on stderr; prctl's option number (linux/prctl.h)
+WORKER_POLL_S, BUILD_PROGRESS_ROBOTS, PR_SET_PDEATHSIG = 0.5, 1024, 1
 
 
 @dataclass
@@ -159,6 +177,9 @@ class EnvConfig:
     solver_iterations: int = 20             # chosen: fewer let the robot sag
     wheel_friction: float = 1.0             # chosen, x ground 1.0: Bullet's 0.5 x 0.5 lets the legs splay
     robots_per_world: int = 32              # chosen: Bullet's solver slows past ~32 per world
+    worker_timeout_s: float = 120.0         # a worker silent this long is hung (a step of 128 robots
+                                            # takes ~0.1 s); its build gets this once more per 256
+                                            # robots (~10 ms a robot, slower on a busy machine)
 
 
 OBS_SCALES = np.concatenate([[2.0] * 3, [0.25] * 3, [1.0] * 3, [2.0, 2.0, 0.25], [1.0] * 12,
@@ -297,7 +318,8 @@ class CpuTimer:
 @dataclass
 class Transition:
     """One policy step s_t -> s_t+1 of a world's robots, filled in by World.step's stages. (n,) each"""
-    actions: np.ndarray                     # (n, A) clipped actions
+    actions: np.ndarray                     # (n, A) clipped actions, non-finite entries zeroed
+    nonfinite: np.ndarray                   # the robot's action had a non-finite entry
     ep_step: np.ndarray                     # steps since the episode start, at s_t
     style: np.ndarray                       # selector index at s_t
     prefix: np.ndarray                      # s_t in the walking prefix
@@ -349,29 +371,45 @@ class World:
         p.setCollisionFilterGroupMask(self.plane, -1, GROUP_GROUND, 0x7FFFFFFF)
         per_row = int(math.ceil(math.sqrt(cfg.num_envs)))               # robots 6 m apart on a grid
         self.origin = 6.0 * np.stack([self.ids % per_row, self.ids // per_row, 0 * self.ids], 1)  # (n, 3)
-        self.bodies, self.tables = [], np.full(self.n, -1)
+        self.bodies, self.tables, self.table_group = [], np.full(self.n, -1), np.zeros(self.n, int)
         for robot in range(self.n):
             self.bodies.append(self._add_robot(robot))
         self.base_mass = p.getDynamicsInfo(self.bodies[0], -1)[0]
-        self.robot_of = np.full(p.getNumBodies() + 1, -1)          # Bullet body id -> robot index
-        self.robot_of[self.bodies] = np.arange(self.n)
+        self._index_bodies()
 
     def _add_robot(self, robot):
         """Load one robot (and its table if it ducks), set its collisions and motors; -> body id."""
         p = self.p
         body = p.loadURDF(str(URDF), self.origin[robot] + [0, 0, 1], flags=pb.URDF_USE_INERTIA_FROM_FILE)
-        table_group = 0
         if self.tasks[robot] == TASK_DUCK:
             # the j-th duck robot's table is in group 4 << j % 29: only robots touch it
-            table_group = 1 << (2 + int((self.tasks[:robot] == TASK_DUCK).sum()) % 29)
+            group = self.table_group[robot] = 1 << (2 + int((self.tasks[:robot] == TASK_DUCK).sum()) % 29)
             self.tables[robot] = duck_table(p.cid, self.cfg.table_size)
-            p.setCollisionFilterGroupMask(int(self.tables[robot]), -1, table_group, GROUP_ROBOTS)
+            p.setCollisionFilterGroupMask(int(self.tables[robot]), -1, group, GROUP_ROBOTS)
+        self._set_up_body(robot, body)
+        return body
+
+    def _set_up_body(self, robot, body):
+        """A freshly loaded robot's damping, collision groups and motors (off for TORQUE_CONTROL)."""
+        p, touches = self.p, GROUP_GROUND | int(self.table_group[robot])
         for link in range(-1, 16):
             p.changeDynamics(body, link, linearDamping=0, angularDamping=0)   # Bullet default 0.04
-            p.setCollisionFilterGroupMask(body, link, GROUP_ROBOTS, GROUP_GROUND | table_group)
+            p.setCollisionFilterGroupMask(body, link, GROUP_ROBOTS, touches)
         # TORQUE_CONTROL needs Bullet's default velocity motors switched off first
         p.setJointMotorControlArray(body, ALL_JOINTS, pb.VELOCITY_CONTROL, forces=[0] * 16)
-        return body
+
+    def _reload(self, robot):
+        """A blown-up robot in a new body: Bullet keeps a NaN in a velocity motor through resets."""
+        self.p.removeBody(self.bodies[robot])
+        self.bodies[robot] = self.p.loadURDF(str(URDF), self.origin[robot] + [0, 0, 1],
+                                             flags=pb.URDF_USE_INERTIA_FROM_FILE)
+        self._set_up_body(robot, self.bodies[robot])
+        self._index_bodies()
+
+    def _index_bodies(self):
+        """robot_of: Bullet body id -> robot index (-1: the ground, a table)."""
+        self.robot_of = np.full(max(self.bodies + self.tables.tolist() + [self.plane]) + 1, -1)
+        self.robot_of[self.bodies] = np.arange(self.n)
 
     def _allocate_state(self):
         """Per-robot episode variables (steps counted from the episode start) and the state as
@@ -485,7 +523,7 @@ class World:
         idx = np.asarray(idx, dtype=int)
         self.ep_step[idx] = self.stand_steps[idx] = 0
         self.stood[idx] = self.pushed[idx] = False
-        self.last_a[idx] = self.drive_tau[idx] = self.drive_hist[:, idx] = 0.0
+        self.last_a[idx] = self.drive_tau[idx] = self.drive_hist[:, idx] = self.tau[idx] = 0.0
         self._sample_commands(idx)
         self._read(idx, contacts=False)                 # contacts of a teleported body are stale
         self.qd_prev[idx] = self.qd[idx]
@@ -552,9 +590,12 @@ class World:
             centre = [front + cfg.table_size[0] / 2, origin[1], cfg.table_clearance + cfg.table_size[2] / 2]
             self.p.resetBasePositionAndOrientation(int(self.tables[robot]), centre, [0, 0, 0, 1])
 
-    def _reset_ended(self, ended):
-        """legged_gym's reset_idx + compute_observations: robots `ended` start anew. -> (n, O)"""
-        return self.reset(ended) if len(ended) else self._obs()
+    def _reset_ended(self, tr: Transition):
+        """legged_gym's reset_idx + compute_observations: robots whose episode ended start anew,
+        blown-up ones in a new body. -> (n, O)"""
+        for robot in np.flatnonzero(tr.blown):
+            self._reload(robot)
+        return self.reset(tr.ended) if len(tr.ended) else self._obs()
 
     # ----------------------------------------------------------------- one policy step
     def step(self, actions):
@@ -575,14 +616,16 @@ class World:
         self._compute_reward(tr)
         self._update_counters(tr)
         out = self._outputs(tr)
-        out["obs"] = self._reset_ended(tr.ended)
+        out["obs"] = self._reset_ended(tr)
         return out
 
     def _apply_actions(self, actions) -> Transition:
-        """Clip the actions, keep them for the next observation; record s_t. -> the Transition"""
-        cfg, ep_step = self.cfg, self.ep_step.copy()
-        self.last_a = a = np.clip(np.asarray(actions, dtype=np.float64), -cfg.clip_actions, cfg.clip_actions)
-        return Transition(actions=a, ep_step=ep_step, style=self._style(ep_step),
+        """Zero non-finite actions, clip, keep them for the next observation; record s_t. -> Transition"""
+        cfg, ep_step, a = self.cfg, self.ep_step.copy(), np.asarray(actions, dtype=np.float64)
+        finite = np.isfinite(a)                  # a NaN reaching Bullet poisons the robot's motors
+        a = np.where(finite, a, 0.0)
+        self.last_a = a = np.clip(a, -cfg.clip_actions, cfg.clip_actions)
+        return Transition(actions=a, nonfinite=~finite.all(1), ep_step=ep_step, style=self._style(ep_step),
                           prefix=ep_step < self.prefix, phi=self.phi.copy())  # phi(s_t)
 
     def _pushes(self):
@@ -627,9 +670,14 @@ class World:
         self.tau[:, LEG_JOINTS] = tau
 
     def _check_blowups(self, tr: Transition):
-        """NaN or absurd numbers: tr.blown; phi(s_t+1) taken now, before any reset."""
-        big = np.stack([abs(x).max(1) for x in (self.pos - self.origin, self.lin_w, self.ang_w, self.qd)], 1)
-        tr.blown = ~np.isfinite(big).all(1) | (big > BLOWUP_LIMITS).any(1)
+        """A non-finite action, number read or absurd speed (BLOWUP_LIMITS): tr.blown; phi(s_t+1)
+        taken now, before any reset."""
+        qd, n = self.qd, self.n
+        big = np.stack([abs(x).max(1) for x in (self.pos - self.origin, self.lin_w, self.ang_w,
+                                                qd[:, LEG_JOINTS], qd[:, WHEEL_JOINTS])], 1)
+        # the wheels' motor torques in tau too: a NaN there stays in Bullet, speeds look fine
+        read = np.concatenate([big, self.quat, self.q, self.tau, self.wheel_w.reshape(n, 12)], 1)
+        tr.blown = ~np.isfinite(read).all(1) | (big > BLOWUP_LIMITS).any(1) | tr.nonfinite
         # phi(s_t+1) BEFORE any reset (AMP_for_hardware also reads it before reset_idx); a
         # blown-up robot's pair becomes (phi_t, phi_t), NaNs zeroed: finite, and rare
         tr.phi = np.where(tr.blown[:, None], np.nan_to_num(tr.phi, posinf=0, neginf=0), tr.phi)
@@ -701,6 +749,7 @@ class World:
                 "phi": tr.phi, "phi_next": tr.phi_next, "style": tr.style.astype(np.int64),
                 "rew_terms": tr.terms, "style_switched": switched, "task": tasks.astype(np.int64),
                 "rew_masks": tr.masks, "prefix_ends": prefix_ends, "blowups": int(tr.blown.sum()),
+                "nonfinite_actions": int(tr.nonfinite.sum()),
                 "state": {key: np.nan_to_num(v).astype(np.float32 if v.dtype == float else v.dtype)
                           for key, v in state.items()},                     # copies, finite
                 "episode": self._episode_stats(tr, goal_dx)}
@@ -766,22 +815,59 @@ def concat_results(parts):
     return np.concatenate(parts) if isinstance(parts[0], np.ndarray) else sum(parts)
 
 
-def _worker(conn, cfg, specs):
+class WorkerError(RuntimeError):
+    """A worker process died, hung (silent for worker_timeout_s) or raised; the env has stopped them all."""
+
+
+def build_worlds(cfg, specs, who):
+    """Worlds of specs; builds of >= BUILD_PROGRESS_ROBOTS robots tell stderr every ~5 s and when done."""
+    worlds, start = [], time.monotonic()
+    shown, total = start, sum(len(spec[0]) for spec in specs)
+    for spec in specs:
+        worlds.append(World(cfg, *spec))
+        now = time.monotonic()
+        if cfg.num_envs >= BUILD_PROGRESS_ROBOTS and (now - shown > 5 or len(worlds) == len(specs)):
+            shown = now
+            print(f"env_aow: {who}: {len(worlds)}/{len(specs)} worlds built ({sum(w.n for w in worlds)}/"
+                  f"{total} robots, {now - start:.0f} s)", file=sys.stderr, flush=True)
+    return worlds
+
+
+def _leave_with_parent(inherited, parent_pid, death_signal):
+    """Worker start: close the parent's pipe ends copied in by fork; exit when the parent dies."""
+    for conn in inherited:                       # open here, a dead parent's pipes would never read EOF
+        conn.close()
+    if death_signal and sys.platform.startswith("linux"):
+        # the kernel kills this process when the thread that started it ends (kill -9 included)
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, ctypes.c_ulong(signal.SIGKILL))
+
+    def watch():                                 # portable fallback: an orphan's parent pid changes
+        while os.getppid() == parent_pid:
+            time.sleep(1.0)
+        os._exit(1)
+    threading.Thread(target=watch, name="env_aow-parent-watch", daemon=True).start()
+
+
+def _worker(conn, cfg, specs, who, inherited, parent_pid, death_signal):
     """Worker process: Worlds built from specs, driven by (method, per-world args, concat) messages."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the trainer's: it checkpoints
+    for stop in (signal.SIGINT, signal.SIGTERM):  # the trainer's: it checkpoints, then closes us
+        signal.signal(stop, signal.SIG_IGN)
+    _leave_with_parent(inherited, parent_pid, death_signal)
     try:
-        worlds = [World(cfg, *spec) for spec in specs]
+        try:
+            worlds = build_worlds(cfg, specs, who)
+        except Exception:
+            return conn.send(("error", traceback.format_exc()))
         conn.send(("ok", None))
         while (msg := conn.recv())[0] != "close":
             try:
                 out = [getattr(world, msg[0])(*args) for world, args in zip(worlds, msg[1])]
-                conn.send(("ok", concat_results(out) if msg[2] else out))
+                reply = ("ok", concat_results(out) if msg[2] else out)
             except Exception:
-                conn.send(("error", traceback.format_exc()))
-    except EOFError:                                             # the parent has gone
+                reply = ("error", traceback.format_exc())
+            conn.send(reply)
+    except (EOFError, OSError):                                  # the parent has gone (EOF, a broken pipe)
         return
-    except Exception:
-        conn.send(("error", traceback.format_exc()))
 
 
 # ======================= The batched environment: torch at the interface, worlds behind it
@@ -801,7 +887,7 @@ class AowEnv:
         specs = self._assign_robots()
         self.procs, self.conns, self.worlds = [], [], []
         if cfg.num_workers == 0:
-            self.worlds = [World(cfg, *spec) for spec in specs]
+            self.worlds = build_worlds(cfg, specs, "in-process")
         else:
             self._start_workers(specs)
 
@@ -824,23 +910,69 @@ class AowEnv:
         """One process per worker, each building its worlds; returns once all are ready."""
         # fork: fast, and the workers touch only numpy and pybullet (never torch)
         ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        for worlds in self.worlds_of_worker:
+        forked = ctx.get_start_method() == "fork"
+        # the parent-death signal follows the starting thread: only the main thread lives as long
+        death_signal = threading.current_thread() is threading.main_thread()
+        for k, worlds in enumerate(self.worlds_of_worker):
             parent, child = ctx.Pipe()
-            self.procs.append(ctx.Process(target=_worker, args=(child, self.cfg, [specs[i] for i in worlds]),
-                                          daemon=True))
+            inherited = [parent, *self.conns] if forked else []     # fork copies them into the worker
+            self.procs.append(ctx.Process(target=_worker, daemon=True, args=(
+                child, self.cfg, [specs[i] for i in worlds], f"worker {k}", inherited, os.getpid(),
+                death_signal)))
             self.procs[-1].start()
+            child.close()                        # the worker's end lives there alone: its death reads as EOF
             self.conns.append(parent)
-        for conn in self.conns:
-            self._answer(conn)
+        for k, robots in enumerate(self.robots_of_worker):
+            self._answer(k, "the build", self.cfg.worker_timeout_s * (1 + len(robots) / 256))
 
-    def _answer(self, conn):
-        status, value = conn.recv()
+    def worker_pids(self) -> list:
+        """Process ids of the workers (empty in-process or once closed)."""
+        return [proc.pid for proc in self.procs]
+
+    def _send(self, k, msg):
+        """msg to worker k; a broken pipe is a dead worker."""
+        try:
+            self.conns[k].send(msg)
+        except OSError:
+            self._fail(k, msg[0])
+
+    def _answer(self, k, name, timeout_s):
+        """Worker k's reply to `name`, waited for in slices that check it is alive; else WorkerError."""
+        conn, proc, deadline = self.conns[k], self.procs[k], time.monotonic() + timeout_s
+        while not conn.poll(WORKER_POLL_S):
+            if not proc.is_alive():
+                self._fail(k, name)
+            if time.monotonic() > deadline:
+                self._fail(k, name, f"sent nothing for {timeout_s:.0f} s")
+        try:
+            status, value = conn.recv()
+        except (EOFError, OSError):                              # the worker died and closed its end
+            self._fail(k, name)
         if status != "ok":
-            for proc in self.procs:
-                proc.terminate()
-            self.procs, self.conns = [], []
-            raise RuntimeError(f"env_aow worker failed:\n{value}")
+            self._fail(k, name, f"raised:\n{value}")
         return value
+
+    def _fail(self, k, name, how=None):
+        """Stop every worker, then raise WorkerError naming worker k, its pid and how it ended."""
+        proc = self.procs[k]
+        if how is None:
+            proc.join(timeout=1.0)               # a dying worker's exit code follows its closed pipe
+            code, names = proc.exitcode, {int(s): s.name for s in signal.Signals}
+            how = "closed its pipe" if code is None else f"exited with code {code}" if code >= 0 else \
+                f"was killed by signal {names.get(-code, -code)}"
+        message = f"env_aow worker {k} (pid {proc.pid}) {how} (waiting for {name})"
+        self._stop_workers()
+        raise WorkerError(message) from None
+
+    def _stop_workers(self):
+        """End every worker at once with SIGKILL (workers ignore SIGINT and SIGTERM, the trainer's)."""
+        for proc in self.procs:
+            if proc.is_alive():
+                proc.kill()
+            proc.join(1.0)
+        for conn in self.conns:
+            conn.close()
+        self.procs, self.conns = [], []
 
     def _call(self, name, per_world_args=None, concat=False):
         """World.name(*args) in every world, the workers in parallel; results in world order, or
@@ -849,13 +981,16 @@ class AowEnv:
         if self.worlds:
             out = [getattr(world, name)(*args) for world, args in zip(self.worlds, per_world_args)]
             return [concat_results(out)] if concat else out
-        for conn, worlds in zip(self.conns, self.worlds_of_worker):
-            conn.send((name, [per_world_args[i] for i in worlds], concat))
+        if not self.conns:
+            raise WorkerError("env_aow: no workers left (the env was closed or stopped by a WorkerError)")
+        for k, worlds in enumerate(self.worlds_of_worker):
+            self._send(k, (name, [per_world_args[i] for i in worlds], concat))
+        answers = [self._answer(k, name, self.cfg.worker_timeout_s) for k in range(len(self.conns))]
         if concat:
-            return [self._answer(conn) for conn in self.conns]
+            return answers
         results = [None] * len(self.robots_of_world)
-        for conn, worlds in zip(self.conns, self.worlds_of_worker):
-            for i, result in zip(worlds, self._answer(conn)):
+        for worlds, answer in zip(self.worlds_of_worker, answers):
+            for i, result in zip(worlds, answer):
                 results[i] = result
         return results
 
@@ -878,12 +1013,12 @@ class AowEnv:
         a = actions.detach().cpu().numpy().astype(np.float64)
         parts = self._call("step", [(a[ids],) for ids in self.robots_of_world], concat=True)
         episode = concat_results([part.pop("episode") for part in parts])   # ended episodes: not per robot
-        blowups = sum(part.pop("blowups") for part in parts)
+        counts = {key: sum(part.pop(key) for part in parts) for key in ("blowups", "nonfinite_actions")}
         out, tensor = self._in_robot_order(parts), torch.from_numpy
         obs, rew, done = (tensor(out.pop(key)) for key in ("obs", "rewards", "dones"))
         extras = {key: {name: tensor(x) for name, x in v.items()} if isinstance(v, dict) else tensor(v)
                   for key, v in out.items()}                         # tensors, or dicts of tensors
-        extras.update(episode={name: tensor(v) for name, v in episode.items()}, blowups=blowups)
+        extras.update(episode={name: tensor(v) for name, v in episode.items()}, **counts)  # ints
         return obs, rew, done, extras
 
     def frames(self) -> np.ndarray:
@@ -907,12 +1042,19 @@ class AowEnv:
         return [images[i % num_worlds].pop(0) for i in env_ids]
 
     def close(self):
-        for conn, proc in zip(self.conns, self.procs):
-            conn.send(("close", ()))
-            proc.join(timeout=5)
+        """Ask the workers to exit, end those still there after <= 5 s, close the worlds; never hangs."""
+        for conn in self.conns:
+            try:
+                conn.send(("close", ()))
+            except OSError:                      # a dead worker: _stop_workers reaps it
+                pass
+        deadline = time.monotonic() + min(5.0, self.cfg.worker_timeout_s)   # a healthy one takes ms
+        for proc in self.procs:
+            proc.join(max(0.0, deadline - time.monotonic()))
+        self._stop_workers()
         for world in self.worlds:
             world.close()
-        self.procs, self.conns, self.worlds = [], [], []
+        self.worlds = []
 
 
 def bench(sizes=(64, 256), steps=100, action_std=0.5):

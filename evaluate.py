@@ -41,10 +41,16 @@ class EvalError(ValueError):
 
 
 def load_run(path: Path):
-    """(checkpoint state, its settings as a dict) of a multiamp.py checkpoint."""
+    """(checkpoint state, its settings as a dict) of a multiamp.py checkpoint, loaded with
+    weights_only=True (no code runs from the file); an EvalError naming it otherwise."""
     if not Path(path).is_file():
         raise EvalError(f"no checkpoint at {path}; train first (`make train`)")
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:           # truncated, empty, random bytes, or not ours
+        raise EvalError(f"{path}: not a readable checkpoint ({type(err).__name__})") from None
+    if not isinstance(state, dict) or not {"iteration", "ppo", "config"} <= set(state):
+        raise EvalError(f"{path}: not a multiamp checkpoint")
     return state, state["config"]
 
 
@@ -177,7 +183,9 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
             if name == "standup":
                 table["sitdown"] = sit
                 table["switch_stand_to_sit"] = {"success_rate": sit["success_rate"]}
-    (Path(path).parent / "eval.json").write_text(json.dumps(table, indent=2))
+    strict = {k: {m: None if isinstance(x, float) and not math.isfinite(x) else x for m, x in v.items()}
+              if isinstance(v, dict) else v for k, v in table.items()}       # JSON has no NaN: null
+    (Path(path).parent / "eval.json").write_text(json.dumps(strict, indent=2, allow_nan=False))
     return table
 
 

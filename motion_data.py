@@ -40,7 +40,7 @@ import argparse
 import json
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -155,6 +155,42 @@ class MotionSettings:
     default_weight: float = 1.0
     """MotionWeight of a file that names none. AMP_for_hardware's files carry a weight,
     motion_imitation's do not; 1.0 makes such clips count equally."""
+    # Plausible ranges (check_clip). They catch wrong units, swapped columns and garbage, not
+    # physics: whether a clip is something the robot can do is tests/test_data.py's question.
+    # A value outside is refused, never clipped. Our clips: data/README.md, "Clips".
+    frame_duration_range: tuple = (1e-3, 1.0)
+    """FrameDuration (s), inclusive. Our clips are at 50 Hz (0.02 s), the public files at 60 Hz;
+    1 ms (1 kHz) is finer than motion capture or our 5 ms physics step, so less is a unit slip
+    (0.02 divided by 1000 once too often); over 1 s a frame spans 50 policy steps, too coarse
+    to interpolate a motion, and milliseconds written as seconds (20) land there."""
+    base_height_range: tuple = (-1.0, 5.0)
+    """Base z (m, column 2), inclusive: the height above the ground the sampler's phi takes it
+    as. The robot's own span is 0.12 m (trunk flat on the ground: the URDF's box is 0.24 m
+    high) to 1.17 m (upright on a stretched hind leg: base-to-wheel offsets 1.07 m, see
+    max_wheel_reach, + wheel radius 0.1); a recording on a box or a step raises z by the
+    ground's height, one into a pit lowers it: 4 m up and 1 m down allowed. Beyond is a
+    mistake: millimetres (640), 1e30."""
+    max_lin_speed: float = 20.0
+    """Largest |base linear velocity| (m/s, columns 23-25). Our clips reach 1.15 m/s; a free
+    fall through the whole height range ends at sqrt(2 g 6 m) = 10.9 m/s; 20 leaves a factor
+    near 2, and km/h or mm/s for m/s land beyond it."""
+    max_ang_speed: float = 50.0
+    """Largest |base angular velocity| (rad/s, columns 26-28). Our clips reach 1.47 rad/s, a
+    back flip in 0.5 s is 12.6 rad/s; deg/s for rad/s multiplies by 57 and lands beyond 50."""
+    max_joint_speed: float = 100.0
+    """Largest |joint velocity| (rad/s, columns 29-44, wheels included): Bullet caps every joint
+    speed at 100 rad/s (btMultiBody's maxCoordinateVelocity; env_aow.py's BLOWUP_LIMITS note
+    it), so a faster joint is no state of our simulated robot. Our clips reach 12.1 (wheels)."""
+    max_leg_angle: float = 2 * math.pi
+    """Largest |leg joint position| (rad; the 12 HAA/HFE/KFE columns, all 12 angles of a public
+    file): one turn either way. The URDF's limits are tighter (HAA +-0.72, HFE/KFE +-3.14),
+    tests/test_data.py checks our clips against them; motion_data does not read the URDF.
+    Degrees for radians land beyond. Wheel angles are unwrapped (they grow while driving, 61.5
+    rad in walk_vx+1.0), so they have no bound."""
+    max_wheel_reach: float = 1.5
+    """Largest distance (m) of a wheel centre from the base origin (columns 45-56). The URDF's
+    offsets from base to hip, thigh, shank and wheel add up to 1.07 m, the farthest any wheel
+    can be; 1.5 leaves room for a changed leg. Our clips reach 0.96 m (standup.json)."""
 
 
 SETTINGS = MotionSettings()
@@ -221,17 +257,42 @@ def _is_number(x) -> bool:
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
 
 
-def check_clip(clip: Clip, quat_norm_tol: float = SETTINGS.quat_norm_tol) -> Clip:
-    """Raise MotionFileError on the first thing wrong with clip; return clip when valid."""
-    f, fd, w = clip.name, clip.frame_duration, clip.weight
+def _outside(f: str, values: np.ndarray, lo: float | None, hi: float, what, unit: str,
+             setting: str) -> None:
+    """Raise MotionFileError at the first frame k where values (F, n) leave [lo, hi]; lo None:
+    only the upper bound (for norms). what(i) names column i ("base height (column 2)")."""
+    bad = ~((values <= hi) if lo is None else (values >= lo) & (values <= hi))
+    if bad.any():
+        k, i = (int(x) for x in np.argwhere(bad)[0])
+        allowed = (f"above {hi:g}" if lo is None else f"outside +-{hi:g}" if lo == -hi
+                   else f"outside [{lo:g}, {hi:g}]")
+        raise MotionFileError(f, "Frames", f"{what(i)} is {values[k, i]:g} {unit}, {allowed} "
+                              f"{unit} (MotionSettings.{setting})", frame=k)
+
+
+def check_clip(clip: Clip, settings: MotionSettings = SETTINGS) -> Clip:
+    """Raise MotionFileError on the first thing wrong with clip; return clip when valid.
+
+    The one definition of a valid clip: load_clip, save_clip, the `check` command and
+    MotionSampler (with its own dt in settings) all call this, so a clip that passes `check`
+    is one training takes. The only exception is by design: a pose-only clip (public layout)
+    is valid here and refused by phi and the sampler (see pose_only_message).
+    """
+    st, f, fd, w = settings, clip.name, clip.frame_duration, clip.weight
     if clip.layout not in LAYOUT_DIMS:
         raise MotionFileError(f, "layout", f"unknown layout {clip.layout!r}; one of {tuple(LAYOUT_DIMS)}")
     if not _is_number(fd) or not math.isfinite(fd) or fd <= 0:
         raise MotionFileError(f, "FrameDuration", f"must be a number of seconds > 0, got {fd!r}")
+    lo, hi = st.frame_duration_range
+    if not lo <= fd <= hi:
+        raise MotionFileError(f, "FrameDuration", f"is {fd:g} s, outside [{lo:g}, {hi:g}] s "
+                              f"(MotionSettings.frame_duration_range; a unit slip?)")
     if clip.loop_mode not in LOOP_MODES:
         raise MotionFileError(f, "LoopMode", f"must be 'Wrap' or 'Clamp', got {clip.loop_mode!r}")
-    if not _is_number(w) or not math.isfinite(w) or w < 0:
-        raise MotionFileError(f, "MotionWeight", f"must be a finite number >= 0, got {w!r}")
+    # > 0: a weight-0 clip would never be drawn, and a style whose clips all weigh 0 has no
+    # data at all; leave such a clip out of TrainConfig.clips instead
+    if not _is_number(w) or not math.isfinite(w) or w <= 0:
+        raise MotionFileError(f, "MotionWeight", f"must be a finite number > 0, got {w!r}")
     frames = np.asarray(clip.frames)
     if frames.ndim != 2:
         raise MotionFileError(f, "Frames", f"must be a table of rows, got shape {frames.shape}")
@@ -242,17 +303,53 @@ def check_clip(clip: Clip, quat_norm_tol: float = SETTINGS.quat_norm_tol) -> Cli
     if frames.shape[1] != cols:
         raise MotionFileError(f, "Frames", f"has {frames.shape[1]} columns, expected {cols} "
                               f"({LAYOUT_NAMES[clip.layout]})", frame=0)
+    F = frames.shape[0]
+    T = (F - 1) * fd
+    # s' lies dt after s: a shorter Clamp clip holds no transition; a shorter Wrap cycle would
+    # put s' in a later cycle. 1e-12: (F - 1) * FrameDuration in float64 may miss dt by an ulp
+    if T < st.dt - 1e-12:
+        raise MotionFileError(f, "Frames", f"{F} frames of FrameDuration {fd:g} s last "
+                              f"(F - 1) * FrameDuration = {T:g} s, shorter than one policy "
+                              f"step dt = {st.dt:g} s (MotionSettings.dt): no transition "
+                              f"(s, s') fits in the clip")
     bad = ~np.isfinite(frames)
     if bad.any():
         k, c = np.argwhere(bad)[0]
         raise MotionFileError(f, "Frames", f"column {c} is {frames[k, c]} (NaN or inf)", frame=int(k))
     norm = np.linalg.norm(frames[:, QUAT], axis=1)                        # (F,)
-    off = np.abs(norm - 1.0) > quat_norm_tol
+    off = np.abs(norm - 1.0) > st.quat_norm_tol
     if off.any():
         k = int(np.argmax(off))
         raise MotionFileError(f, "Frames", f"quaternion (columns 3-6, x y z w) has norm "
-                              f"{norm[k]:.6f}, not 1 within {quat_norm_tol:g} "
+                              f"{norm[k]:.6f}, not 1 within {st.quat_norm_tol:g} "
                               f"(quaternions are not renormalised)", frame=k)
+    # plausible ranges, MotionSettings says why each; root x, y have none (a clip may travel)
+    _outside(f, frames[:, 2:3], *st.base_height_range, lambda i: "base height (column 2)",
+             "m", "base_height_range")
+    if clip.pose_only:           # columns 7-18: the 12 leg angles; no wheels, no velocities
+        legs = 7 + np.arange(12)
+        _outside(f, frames[:, legs], -st.max_leg_angle, st.max_leg_angle,
+                 lambda i: f"leg angle (column {legs[i]})", "rad", "max_leg_angle")
+        return clip
+    s = FRAME_SLICES
+    legs = s["joint_pos"].start + LEG_JOINTS                               # (12,) columns
+    _outside(f, frames[:, legs], -st.max_leg_angle, st.max_leg_angle,
+             lambda i: f"{JOINT_NAMES[LEG_JOINTS[i]]} position (column {legs[i]})", "rad",
+             "max_leg_angle")
+    for key, limit, what, unit, setting in (
+            ("lin_vel_b", st.max_lin_speed, "base linear speed", "m/s", "max_lin_speed"),
+            ("ang_vel_b", st.max_ang_speed, "base angular speed", "rad/s", "max_ang_speed")):
+        speed = np.linalg.norm(frames[:, s[key]], axis=1, keepdims=True)  # (F, 1)
+        cols = f"|columns {s[key].start}-{s[key].stop - 1}|"
+        _outside(f, speed, None, limit, lambda i: f"{what} {cols}", unit, setting)
+    qd0 = s["joint_vel"].start
+    _outside(f, frames[:, s["joint_vel"]], -st.max_joint_speed, st.max_joint_speed,
+             lambda i: f"{JOINT_NAMES[i]} velocity (column {qd0 + i})", "rad/s", "max_joint_speed")
+    reach = np.linalg.norm(frames[:, s["wheel_pos_b"]].reshape(F, 4, 3), axis=2)  # (F, 4)
+    w0 = s["wheel_pos_b"].start
+    _outside(f, reach, None, st.max_wheel_reach,
+             lambda i: f"{LEGS[i]} wheel centre's distance from the base |columns "
+                       f"{w0 + 3 * i}-{w0 + 3 * i + 2}|", "m", "max_wheel_reach")
     return clip
 
 
@@ -263,9 +360,12 @@ def load_clip(path, layout: str = "auto", settings: MotionSettings = SETTINGS) -
     if layout not in ("auto", *LAYOUT_DIMS):
         raise ValueError(f"layout must be 'auto', 'aow' or 'public', got {layout!r}")
     try:
-        text = Path(path).read_text()
-    except OSError as e:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as e:                 # missing, a folder, no permission: field "file"
         raise MotionFileError(f, "file", f"cannot be read ({e.strerror})") from None
+    except UnicodeDecodeError as e:      # JSON text is UTF-8 (RFC 8259)
+        raise MotionFileError(f, "JSON", f"not UTF-8 text (byte {e.start}), so not a JSON "
+                              f"motion file") from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:
@@ -301,7 +401,7 @@ def load_clip(path, layout: str = "auto", settings: MotionSettings = SETTINGS) -
     clip = Clip(name=f, frames=np.array(rows, dtype=np.float64).reshape(len(rows), cols),
                 frame_duration=data["FrameDuration"], loop_mode=data["LoopMode"],
                 weight=data.get("MotionWeight", settings.default_weight), layout=layout)
-    check_clip(clip, settings.quat_norm_tol)
+    check_clip(clip, settings)
     clip.frame_duration, clip.weight = float(clip.frame_duration), float(clip.weight)
     return clip
 
@@ -318,7 +418,14 @@ def save_clip(clip: Clip, path) -> Path:
             f'"MotionWeight": {float(clip.weight)!r},\n'
             f'"Frames": [\n{rows}\n]\n}}\n')
     path = Path(path)
-    path.write_text(text)
+    # a missing folder is refused, not created: a mistyped path should not make folders
+    if not path.parent.is_dir():
+        raise MotionFileError(path, "file", f"cannot be written: the folder {str(path.parent)!r} "
+                              f"does not exist (it is not created; make it first)")
+    try:
+        path.write_text(text)
+    except OSError as e:
+        raise MotionFileError(path, "file", f"cannot be written ({e.strerror})") from None
     return path
 
 
@@ -472,10 +579,7 @@ def _start_times(clip: Clip, dt: float, grid_dt: float) -> np.ndarray:
     T = clip.duration
     if clip.loop_mode == "Wrap":
         n = int(math.ceil(T / grid_dt - 1e-9))           # t in [0, T); t + dt wraps round
-    else:
-        if T < dt - 1e-12:
-            raise ValueError(f"{clip.name}: lasts {T:.4f} s, shorter than one step dt = {dt} s; "
-                             f"a Clamp clip needs s' = s + dt inside it")
+    else:                                                # check_clip made sure T >= dt
         n = int(math.floor((T - dt) / grid_dt + 1e-9)) + 1  # t in [0, T - dt]
     return np.arange(n) * grid_dt
 
@@ -483,27 +587,24 @@ def _start_times(clip: Clip, dt: float, grid_dt: float) -> np.ndarray:
 class MotionSampler:
     """Draws K transitions (phi(s), phi(s')) from one style's clips, s' being dt after s.
 
-    A clip is chosen with probability MotionWeight / sum of weights (weight 0: never), then a
+    A clip is chosen with probability MotionWeight / sum of weights (each > 0), then a
     start time uniformly on its grid of spacing grid_dt. phi(s) and phi(s') of every start
     time are computed once here, so a draw is only an index.
     """
 
     def __init__(self, clips, dt: float = SETTINGS.dt, device="cpu", seed: int = 0,
-                 grid_dt: float = SETTINGS.grid_dt):
+                 grid_dt: float = SETTINGS.grid_dt, settings: MotionSettings = SETTINGS):
         import torch  # only here: the rest of the file is numpy
 
         clips = list(clips)
         if not clips:
             raise ValueError("MotionSampler needs at least one clip")
         for clip in clips:
-            check_clip(clip)
+            check_clip(clip, replace(settings, dt=dt))   # load_clip's rules, with this dt
             if clip.pose_only:
                 raise ValueError(pose_only_message(clip.name))
         weights = np.array([clip.weight for clip in clips], dtype=np.float64)
-        if weights.sum() <= 0:
-            raise ValueError("every clip has MotionWeight 0, nothing to sample: "
-                             + ", ".join(clip.name for clip in clips))
-        self.clips = [c for c, w in zip(clips, weights) if w > 0]
+        self.clips = clips
         self.dt, self.device = dt, torch.device(device)
         frames_s, frames_s2, counts = [], [], []
         for clip in self.clips:
@@ -517,8 +618,8 @@ class MotionSampler:
         self.phi_s2 = torch.from_numpy(phi_of_frames(frames_s2)).to(self.device)     # (M, P)
         self._counts = np.array(counts, dtype=np.int64)                    # rows per clip
         self._first = np.concatenate([[0], np.cumsum(self._counts)[:-1]])  # first row per clip
-        kept = weights[weights > 0]
-        self._p = kept / kept.sum()                                        # P(clip c)
+        w = weights / weights.max()                      # first: a sum of two 1e308 is inf
+        self._p = w / w.sum()                                              # P(clip c)
         self._rng = np.random.default_rng(seed)
 
     def _draw(self, K: int) -> np.ndarray:
@@ -550,36 +651,50 @@ class MotionSampler:
 # ---------------------------------------------------------------------------------------
 # Shell: python motion_data.py check FILE... | reverse IN OUT
 # ---------------------------------------------------------------------------------------
+# Exit statuses: a file was read but is not a valid clip; a file could not be read or written
+# (missing, a folder, no permission, OUT's folder missing), 2 like argparse's usage errors.
+EXIT_INVALID, EXIT_IO = 1, 2
+
+
+def _exit_status(e: MotionFileError) -> int:
+    return EXIT_IO if e.field == "file" else EXIT_INVALID   # "file": load_clip, save_clip
+
+
 def main(argv=None) -> int:
+    """Every failure is one line "BAD  FILE: FIELD[, frame K]: problem" on stdout, no
+    traceback; exit status 0 all good, 1 a clip is invalid, 2 a file cannot be read/written."""
     parser = argparse.ArgumentParser(prog="motion_data.py", description="Motion clip files.")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("check", help="validate files: one line each; exit status 1 if any is bad")
+    p = sub.add_parser("check", help="validate files: one line each; exit status 1 if any is "
+                                     "invalid, 2 if any cannot be read (missing, a folder)")
     p.add_argument("files", nargs="+")
     p = sub.add_parser("reverse", help="write IN played backwards (velocities negated, "
-                                       "LoopMode Clamp) to OUT")
+                                       "LoopMode Clamp) to OUT; OUT's folder must exist "
+                                       "(it is not created); exit status as for check")
     p.add_argument("input")
     p.add_argument("output")
     args = parser.parse_args(argv)
 
     if args.command == "check":
-        bad = 0
+        status = 0
         for f in args.files:
             try:
                 c = load_clip(f)
             except MotionFileError as e:
                 print(f"BAD  {e}")
-                bad += 1
+                status = max(status, _exit_status(e))
                 continue
-            kind = "public layout, pose only" if c.pose_only else "AoW frame"
+            kind = ("public layout, pose only: phi and the sampler refuse it" if c.pose_only
+                    else "AoW frame")
             print(f"OK   {f}: {c.num_frames} frames, {c.duration:.3f} s, {c.loop_mode}, "
                   f"weight {c.weight:g} ({kind})")
-        return 1 if bad else 0
+        return status
 
     try:
         out = save_clip(reverse(load_clip(args.input)), args.output)
     except MotionFileError as e:
         print(f"BAD  {e}")
-        return 1
+        return _exit_status(e)
     print(f"OK   wrote {out}: {args.input} reversed, LoopMode Clamp")
     return 0
 

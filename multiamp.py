@@ -35,6 +35,8 @@ import json
 import math
 import os
 import random
+import re
+import shutil
 import signal
 import sys
 import time
@@ -45,8 +47,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from discriminator import DiscConfig, MultiStyleDiscriminators
-from ppo import PPO, PPOConfig
+from discriminator import DiscConfig, MultiStyleDiscriminators, check_disc_config
+from ppo import PPO, PPOConfig, check_ppo_config
 
 ROOT = Path(__file__).resolve().parent
 
@@ -140,7 +142,11 @@ PRESETS = {
 
 
 class ConfigError(ValueError):
-    """A configuration that cannot work; raised before any training."""
+    """A configuration (or a file it names) that cannot work; raised before any training."""
+
+
+class NonFiniteError(RuntimeError):
+    """A NaN or inf in training; the run stops before it can reach a checkpoint."""
 
 
 def env_defaults() -> dict:
@@ -229,15 +235,35 @@ def build_config(preset: str, flags: dict = None, sets: list = (), base: TrainCo
     return cfg, sources
 
 
+# what one robot costs on this CPU (measured: 256 robots take ~350 MB and ~2.4 s to build)
+ROBOT_MB, ROBOT_BUILD_S = 1.4, 0.01
+
+
 def check_settings(cfg: TrainConfig) -> None:
-    if cfg.iterations < 1 or cfg.num_envs < 1 or cfg.save_every < 1:
-        raise ConfigError("iterations, num_envs and save_every must be >= 1")
+    """Ranges of every setting that is not the environment's (env_aow.check_config has those)."""
+    for name, check in (("ppo", check_ppo_config), ("disc", check_disc_config)):
+        try:
+            check(getattr(cfg, name))
+        except ValueError as err:
+            raise ConfigError(f"{name}.{err}") from None
+    for key, ok, allowed in (("iterations", cfg.iterations >= 1, ">= 1"), ("num_envs", cfg.num_envs >= 1, ">= 1"),
+                             ("save_every", cfg.save_every >= 1, ">= 1"),
+                             ("standup_rsi", 0 <= cfg.standup_rsi <= 1, "in [0, 1]"),
+                             ("ppo.num_minibatches", cfg.ppo.num_minibatches <= cfg.ppo.num_steps * cfg.num_envs,
+                              "at most ppo.num_steps x num_envs samples")):
+        if not ok:
+            raise ConfigError(f"{key}={setting_default(cfg, key)!r}: must be {allowed}")
+    memory_mb = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**20
+    if cfg.num_envs * ROBOT_MB > 0.8 * memory_mb:
+        raise ConfigError(f"num_envs={cfg.num_envs}: would take about {cfg.num_envs * ROBOT_MB / 1024:.0f} GB "
+                          f"and {cfg.num_envs * ROBOT_BUILD_S / 60:.0f} min to build; this machine has "
+                          f"{memory_mb / 1024:.0f} GB")
     try:
         torch.device(cfg.device)
     except RuntimeError:
-        raise ConfigError(f"--device {cfg.device!r}: not a torch device; use cpu or cuda") from None
+        raise ConfigError(f"device={cfg.device!r}: not a torch device; use cpu or cuda") from None
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"--device {cfg.device}: no CUDA device here; use --device cpu")
+        raise ConfigError(f"device={cfg.device!r}: no CUDA device here; use cpu")
 
 
 def all_settings(cfg: TrainConfig) -> dict:
@@ -266,8 +292,8 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
           progress: bool = True):
     """Train `env` with Multi-AMP. samplers[i](K) -> (phi_s, phi_s') from M^i, or None (data-free).
 
-    Returns (agent, discs, metrics of the last iteration). Writes metrics.csv, TensorBoard events and
-    checkpoints into run_dir.
+    Returns (agent, discs, metrics of the last iteration). Writes config.json (once a resumed
+    checkpoint has loaded), metrics.csv, TensorBoard events and checkpoints into run_dir.
     """
     random.seed(cfg.seed), np.random.seed(cfg.seed), torch.manual_seed(cfg.seed)
     cfg.ppo.seed = cfg.seed                   # PPO seeds its own init and sampling stream
@@ -279,23 +305,25 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     # Alg. 1 lines 3-4: n style buffers B^i and n discriminators D^i; none for a data-free style (II-D)
     discs = MultiStyleDiscriminators(names, samplers, env.phi_dim, cfg.disc, device)
     ckpt_path = run_dir / "checkpoint.pt"
-    start = load_checkpoint(ckpt_path, agent, discs, samplers) if resume else 0
+    start = saved = load_checkpoint(ckpt_path, agent, discs, samplers) if resume else 0
+    (run_dir / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
     logger = Logger(run_dir, keep_until=start if resume else None)
     from tqdm import tqdm           # the bar: iteration, rate, ETA, steps/s, mean reward
     bar = tqdm(total=cfg.iterations, initial=start, disable=not progress, desc="multiamp")
     obs = env.reset().to(device)                                            # (N, O)
     it, metrics = start, {}
-    interrupted, restore_sigint = catch_sigint()
+    interrupted, restore_signals = catch_stop_signals()
     try:
         # Alg. 1 line 6: while not done
         for it in range(start, cfg.iterations):
             t0, stats = time.time(), RolloutStats(names)
             # Alg. 1 lines 7-18: roll out every robot for T steps with pi
-            obs = rollout(env, agent, discs, obs, cfg, stats)
+            obs = rollout(env, agent, discs, obs, cfg, stats, it)
             # Alg. 1 lines 19-25: n_updates updates of every D^d on K samples of M^d and B^d
             disc_metrics = discs.update()
             # Alg. 1 line 26: update V and pi (standard PPO step using R)
             ppo_metrics = agent.update()
+            check_learners(it, agent, discs, {**disc_metrics, **ppo_metrics})
             steps = cfg.ppo.num_steps * env.num_envs
             metrics = {"iteration": it + 1, "time/steps_per_s": steps / (time.time() - t0),
                        "time/total_steps": (it + 1) * steps,
@@ -307,28 +335,37 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
             # checkpoints only between iterations: nothing of a half-done one is saved
             if (it + 1) % cfg.save_every == 0 or it + 1 == cfg.iterations or interrupted():
                 save_checkpoint(ckpt_path, agent, discs, cfg, it + 1, samplers)
+                saved = it + 1
             if interrupted():
-                print(f"\ninterrupted: checkpoint at iteration {it + 1} written to {ckpt_path}; "
-                      f"continue with --resume", file=sys.stderr)
+                print(f"\ninterrupted by {interrupted()}: checkpoint at iteration {it + 1} written to "
+                      f"{ckpt_path}; continue with --resume", file=sys.stderr)
                 break
-    except BaseException:              # a crash or a second Ctrl-C inside an iteration
-        print(f"\nstopped inside iteration {it + 1}: {ckpt_path} keeps the last checkpoint", file=sys.stderr)
+    except BaseException as err:       # a crash, a NaN, a dead worker or a second Ctrl-C
+        kept = f"stopped in iteration {it + 1}; " + (f"{ckpt_path} keeps iteration {saved}" if saved
+                                                     else "no checkpoint was written")
+        if isinstance(err, RuntimeError) and len(err.args) == 1 and isinstance(err.args[0], str):
+            err.args = (f"{err.args[0]} ({kept})",)         # the one line train_command prints
+        else:
+            print(f"\n{kept}", file=sys.stderr)
         raise
     finally:
         bar.close()
         logger.close()
-        restore_sigint()
+        restore_signals()
     return agent, discs, metrics
 
 
-def rollout(env, agent, discs, obs, cfg: TrainConfig, stats: "RolloutStats"):
+def rollout(env, agent, discs, obs, cfg: TrainConfig, stats: "RolloutStats", it: int):
     """Alg. 1 lines 7-18: T steps of every robot under pi, each scored by its active style's
     D^d and filed into B^d; the roll-out goes to PPO's storage R. Returns the last obs."""
     device = agent.device
     for _ in range(cfg.ppo.num_steps):
         with torch.no_grad():
             act = agent.act(obs)
+        check_finite(it, actions=act.actions)
         next_obs, r_task, dones, extras = env.step(act.actions.cpu())
+        check_finite(it, task_reward=r_task, observations=next_obs, phi=extras["phi"],
+                     phi_next=extras["phi_next"])
         phi = extras["phi"].to(device)                              # (N, P)
         phi_next = extras["phi_next"].to(device)                    # (N, P) before reset
         style = extras["style"].to(device)                          # (N,) d, from c_s (line 9)
@@ -336,6 +373,7 @@ def rollout(env, agent, discs, obs, cfg: TrainConfig, stats: "RolloutStats"):
         # Alg. 1 lines 10-15: if M^d is not empty, d_t = D^d(phi(s_t), phi(s_t+1)) and
         # r_style by Eq. 2 (times disc.style_weight); 0 for data-free styles and switch steps
         r_style = discs.reward(phi, phi_next, style, switched)      # (N,)
+        check_finite(it, style_reward=r_style)
         # Alg. 1 line 16: store d_t in B^d
         discs.store(phi, phi_next, style, switched)
         # Sec. II: r_t = r_task + r_style
@@ -351,6 +389,30 @@ def rollout(env, agent, discs, obs, cfg: TrainConfig, stats: "RolloutStats"):
         obs = next_obs.to(device)
     agent.finish_rollout(obs)
     return obs
+
+
+def check_finite(it: int, **tensors) -> None:
+    """NonFiniteError naming the quantity and the robots (rows) where a tensor is NaN or inf."""
+    for name, x in tensors.items():
+        bad = ~torch.isfinite(x.reshape(x.shape[0], -1)).all(1) if x.dim() else ~torch.isfinite(x)
+        if bad.any():
+            rows = torch.nonzero(bad.reshape(-1)).flatten().tolist()
+            more = f" and {len(rows) - 10} more" if len(rows) > 10 else ""
+            raise NonFiniteError(f"iteration {it + 1}: {name.replace('_', ' ')} is not finite for "
+                                 f"robots {rows[:10]}{more}")
+
+
+def check_learners(it: int, agent, discs, metrics: dict) -> None:
+    """After the updates: every loss and diagnostic, every weight of pi, V and each D^i finite."""
+    for key, value in metrics.items():
+        if not math.isfinite(value):
+            raise NonFiniteError(f"iteration {it + 1}: {key} is {value}")
+    nets = [("policy/value", agent.actor_critic)] + [(f"discriminator {n}", d) for n, d in
+                                                     zip(discs.names, discs.discs) if d is not None]
+    for net, module in nets:
+        for name, p in module.named_parameters():
+            if not torch.isfinite(p).all():
+                raise NonFiniteError(f"iteration {it + 1}: {net} weights {name} are not finite")
 
 
 class RolloutStats:
@@ -403,7 +465,8 @@ class Logger:
                     self.keys = list(reader.fieldnames or [])
                 self.rows = [r for r in rows if r.get("iteration", 0) <= keep_until]
             self._rewrite()
-        self.tb = SummaryWriter(str(run_dir / "tb"))
+        # on resume, TensorBoard drops the steps after the checkpoint (they are done again)
+        self.tb = SummaryWriter(str(run_dir / "tb"), purge_step=None if keep_until is None else keep_until + 1)
         self.close = self.tb.close
 
     def _rewrite(self):               # the whole table: a metric first seen late adds a column
@@ -428,51 +491,79 @@ class Logger:
                 self.tb.add_scalar(k, v, int(metrics["iteration"]))
 
 
-def catch_sigint():
-    """First Ctrl-C: finish the iteration, checkpoint, exit. A second one stops at once."""
-    hit, previous = {"n": 0}, signal.getsignal(signal.SIGINT)
+def catch_stop_signals():
+    """First Ctrl-C or SIGTERM: finish the iteration, checkpoint, exit. A second stops at once.
+    Returns (interrupted() -> the signal's name or "", restore())."""
+    hit, stops = [], (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.getsignal(sig) for sig in stops}
 
     def handler(signum, frame):
-        hit["n"] += 1
-        if hit["n"] > 1:
-            signal.signal(signal.SIGINT, previous)
+        hit.append(signal.Signals(signum).name)
+        if len(hit) > 1:
+            for sig in stops:
+                signal.signal(sig, previous[sig])
             raise KeyboardInterrupt
-        print("\nCtrl-C: finishing this iteration, then writing a checkpoint", file=sys.stderr)
+        print(f"\n{hit[0]}: finishing this iteration, then writing a checkpoint", file=sys.stderr)
+
+    def restore():
+        for sig in stops:
+            signal.signal(sig, previous[sig])
     try:
-        signal.signal(signal.SIGINT, handler)
+        for sig in stops:
+            signal.signal(sig, handler)
     except ValueError:          # not the main thread (e.g. inside some test runners)
-        return (lambda: False), (lambda: None)
-    return (lambda: hit["n"] > 0), (lambda: signal.signal(signal.SIGINT, previous))
+        return (lambda: ""), (lambda: None)
+    return (lambda: hit[0] if hit else ""), restore
 
 
 # ========== Checkpoints: written atomically (temporary file, then rename), everything to resume
 def save_checkpoint(path: Path, agent, discs, cfg: TrainConfig, iteration: int, samplers=()):
-    """Everything to resume but the simulation, whose episodes restart from a reset."""
+    """Everything to resume but the simulation, whose episodes restart from a reset. Tensors,
+    numbers, strings, lists and dicts only, so it loads with torch.load(weights_only=True)."""
+    kind, keys, pos, has_gauss, cached = np.random.get_state()
     state = {"iteration": iteration,
              "ppo": agent.state_dict(),            # policy, value, optimiser, lr, obs normaliser
              "discs": discs.state_dict(),          # every D^i, its normaliser, optimiser, buffer
-             "config": asdict(cfg),
-             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-                     "python": random.getstate(),
+             "config": json.loads(json.dumps(asdict(cfg))),          # tuples as lists
+             "rng": {"torch": torch.get_rng_state(), "numpy": [kind, torch.from_numpy(keys.astype(np.int64)),
+                                                               pos, has_gauss, cached],
+                     "python": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
                      "samplers": [s.state_dict() if hasattr(s, "state_dict") else None for s in samplers]}}
     tmp = path.with_name(path.name + ".tmp")
     torch.save(state, tmp)
     os.replace(tmp, path)
 
 
+def read_checkpoint(path: Path) -> dict:
+    """torch.load(weights_only=True) of a checkpoint; a ConfigError naming the file if it is not one."""
+    if not Path(path).is_file():
+        raise ConfigError(f"{path}: no checkpoint there")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:           # truncated, empty, random bytes, or not ours
+        first = (str(err).splitlines() or [""])[0][:120]
+        raise ConfigError(f"{path}: not a readable checkpoint ({type(err).__name__}: {first})") from None
+    if not isinstance(state, dict) or not {"iteration", "ppo", "discs", "config", "rng"} <= set(state):
+        raise ConfigError(f"{path}: not a multiamp checkpoint (keys {sorted(state)[:8]})")
+    return state
+
+
 def load_checkpoint(path: Path, agent, discs, samplers=()) -> int:
     """Restore agent and discriminators and the RNG streams; returns the iteration."""
-    if not path.exists():
-        raise ConfigError(f"--resume: no checkpoint at {path}")
-    state = torch.load(path, map_location=agent.device, weights_only=False)
-    agent.load_state_dict(state["ppo"])
-    discs.load_state_dict(state["discs"])
+    state = read_checkpoint(path)
+    try:
+        agent.load_state_dict(state["ppo"])
+        discs.load_state_dict(state["discs"])
+    except (RuntimeError, AssertionError, KeyError) as err:
+        raise ConfigError(f"{path}: does not fit these settings ({str(err).splitlines()[0][:160]})") from None
     for sampler, s in zip(samplers, state["rng"].get("samplers", [])):
         if s is not None:
             sampler.load_state_dict(s)
-    torch.set_rng_state(state["rng"]["torch"].cpu())
-    np.random.set_state(state["rng"]["numpy"])
-    random.setstate(state["rng"]["python"])
+    torch.set_rng_state(state["rng"]["torch"])
+    kind, keys, pos, has_gauss, cached = state["rng"]["numpy"]
+    np.random.set_state((kind, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
+    version, internal, gauss = state["rng"]["python"]
+    random.setstate((version, tuple(internal), gauss))
     return int(state["iteration"])
 
 
@@ -533,23 +624,50 @@ def build_aow(cfg: TrainConfig):
     except (ValueError, TypeError) as e:
         raise ConfigError(str(e)) from e
     samplers = load_style_data(cfg, AowEnv.STYLE_NAMES, AowEnv.DT, AowEnv.PHI_DIM)
-    env = AowEnv(env_cfg)
     task = AowEnv.TASK_NAMES.index("standup")
-    if cfg.standup_rsi > 0 and cfg.task_weights[task] > 0:
+    upright = standing_frames() if cfg.standup_rsi > 0 and cfg.task_weights[task] > 0 else None
+    env = AowEnv(env_cfg)
+    if upright is not None:
         # Reference-state init (not in the paper, which starts every stand-up on four wheels):
         # some episodes begin upright on the hind wheels, so balancing, two-wheel driving and
         # the sit-down are practised before the stand-up itself is found.
-        import motion_data
-        clip = motion_data.load_clip(ROOT / "data" / "standup.json")
-        g = motion_data.phi_of_frames(clip.frames)[:, motion_data.PHI_SLICES["gravity_b"]]
-        # standing: base x axis within 15 deg of vertical, i.e. gravity along -x_base
-        upright = clip.frames[-g[:, 0] > math.cos(math.radians(15.0))]
         env.set_init_frames(task, upright, cfg.standup_rsi)
     return env, samplers
 
 
+def standing_frames(path: Path = ROOT / "data" / "standup.json"):
+    """The frames of the stand-up clip with the base x axis within 15 deg of vertical (gravity
+    along -x_base). (F, C)"""
+    import motion_data
+    try:
+        clip = motion_data.load_clip(path)
+    except (OSError, ValueError) as e:      # MotionFileError names file, field and frame
+        raise ConfigError(f"standup_rsi: {e}") from None
+    g = motion_data.phi_of_frames(clip.frames)[:, motion_data.PHI_SLICES["gravity_b"]]
+    upright = clip.frames[-g[:, 0] > math.cos(math.radians(15.0))]
+    if not len(upright):
+        raise ConfigError(f"standup_rsi: {path} has no frame standing within 15 deg of vertical")
+    return upright
+
+
 # ======================================== Command line
 CLI_FIELDS = ("preset", "num_envs", "iterations", "seed", "device", "run_name", "save_every")
+
+
+RUN_FILES = ("checkpoint.pt", "checkpoint.pt.tmp", "config.json", "metrics.csv", "metrics.tmp", "tb",
+             "eval.json", "play.gif", "curves.png", "policy.pt")
+# what shapes the networks, buffers and robots of a run: a resumed run keeps them
+FIXED_ON_RESUME = ("preset", "num_envs", "seed", "clips", "ppo.actor_hidden", "ppo.critic_hidden",
+                   "ppo.normalize_obs", "disc.hidden", "disc.buffer_capacity")
+
+
+def run_folder(args) -> Path:
+    """runs/<run-name>, the name one plain folder name (nothing outside runs/ can be written)."""
+    name = args.run_name if args.run_name is not None else (args.preset or "paper")
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", name):
+        raise ConfigError(f"--run-name {name!r}: one folder name under {args.runs_dir} "
+                          f"(letters, digits, '.', '_', '-'; not starting with '.' or '-')")
+    return Path(args.runs_dir) / name
 
 
 def config_for_run(args, run_dir: Path) -> TrainConfig:
@@ -557,38 +675,49 @@ def config_for_run(args, run_dir: Path) -> TrainConfig:
     with the flags and --set on top (a --set changes it from the saved iteration on)."""
     flags = {n: getattr(args, n) for n in CLI_FIELDS[1:]}
     if not args.resume:
-        if (run_dir / "checkpoint.pt").exists() and not args.overwrite:
-            raise ConfigError(f"{run_dir} already holds a run: continue it with --resume, "
-                              f"or start over with --overwrite or another --run-name")
+        held = [f for f in RUN_FILES if (run_dir / f).exists()]
+        if held and not args.overwrite:
+            raise ConfigError(f"{run_dir} already holds a run ({', '.join(held)}): continue it with "
+                              f"--resume, or start over with --overwrite or another --run-name")
         return build_config(args.preset or "paper", flags, args.set or ())[0]
-    if not (run_dir / "checkpoint.pt").exists():
-        raise ConfigError(f"--resume: no checkpoint at {run_dir / 'checkpoint.pt'}")
-    saved = config_from_dict(torch.load(run_dir / "checkpoint.pt", map_location="cpu",
-                                        weights_only=False)["config"])
-    flags = {**flags, "preset": args.preset, "run_name": None}
-    cfg, _ = build_config(saved.preset, flags, args.set or (), base=saved)
+    state = read_checkpoint(run_dir / "checkpoint.pt")
+    saved = config_from_dict(state["config"])
+    cfg, _ = build_config(saved.preset, {**flags, "preset": args.preset, "run_name": None},
+                          args.set or (), base=saved)
+    before, after = all_settings(saved), all_settings(cfg)
+    for key in FIXED_ON_RESUME:            # compared as JSON: a saved tuple comes back a list
+        if json.dumps(before[key]) != json.dumps(after[key]):
+            raise ConfigError(f"--resume: {key} is {json.dumps(before[key])} in {run_dir}; "
+                              f"it cannot change mid-run")
+    if cfg.iterations <= state["iteration"]:
+        raise ConfigError(f"--resume: {run_dir} has done {state['iteration']} iterations; "
+                          f"--iterations {cfg.iterations} must be more")
     for item in args.set or ():
         print(f"multiamp: --resume with --set {item}", file=sys.stderr)
-    for name in ("num_envs", "seed", "preset"):      # these cannot change mid-run
-        if getattr(cfg, name) != getattr(saved, name):
-            raise ConfigError(f"--resume: {name} is {getattr(saved, name)!r} in {run_dir}; "
-                              f"it cannot change mid-run")
     return cfg
 
 
 def train_command(args) -> int:
+    import env_aow
     if args.eval_robots < 1 and not args.no_eval:
         raise ConfigError(f"--eval-robots {args.eval_robots}: at least 1, or --no-eval")
-    run_dir = Path(args.runs_dir) / (args.run_name or args.preset or "paper")
+    run_dir = run_folder(args)
     cfg = config_for_run(args, run_dir)
-    env, samplers = build_aow(cfg)
-    cfg.env = {**env_defaults(), **cfg.env}            # config.json: every setting that runs
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
+    env, samplers = build_aow(cfg)                 # every check that can fail, then the robots
+    cfg.env = {**env_defaults(), **cfg.env}        # config.json: every setting that runs
+    if args.overwrite and not args.resume:         # the old run's files go, nothing else
+        for path in (run_dir / name for name in RUN_FILES):
+            if path.is_dir():
+                shutil.rmtree(path)
+            else:
+                path.unlink(missing_ok=True)
     print(f"multiamp: preset {cfg.preset}, {env.num_envs} robots, {cfg.iterations} iterations "
           f"-> {run_dir}", file=sys.stderr)
     try:
         _, _, metrics = learn(env, samplers, cfg, run_dir, resume=args.resume)
+    except (NonFiniteError, env_aow.WorkerError) as err:
+        print(f"multiamp: {err}", file=sys.stderr)
+        return 1
     finally:
         env.close()
     if metrics.get("iteration") == cfg.iterations and not args.no_eval:

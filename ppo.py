@@ -96,6 +96,21 @@ class PPOConfig:
     """seeds network initialisation and PPO's own generator (convention here)."""
 
 
+def check_ppo_config(cfg: PPOConfig) -> None:
+    """Refuse a setting PPO cannot run with: ValueError naming the field, value and range."""
+    widths_ok = lambda v: len(v) > 0 and all(isinstance(w, int) and w >= 1 for w in v)  # noqa: E731
+    rules = [(name, lambda v: v >= 1, ">= 1") for name in ("num_steps", "num_epochs", "num_minibatches")]
+    rules += [(name, lambda v: v > 0, "> 0") for name in ("learning_rate", "desired_kl", "lr_factor",
+              "lr_min", "lr_max", "clip_param", "max_grad_norm", "init_std")]
+    rules += [(name, lambda v: v >= 0, ">= 0") for name in ("value_coef", "entropy_coef", "obs_norm_eps")]
+    rules += [("gamma", lambda v: 0 < v <= 1, "in (0, 1]"), ("lam", lambda v: 0 <= v <= 1, "in [0, 1]"),
+              ("schedule", lambda v: v in ("adaptive", "fixed"), "'adaptive' or 'fixed'"),
+              ("actor_hidden", widths_ok, "widths >= 1"), ("critic_hidden", widths_ok, "widths >= 1")]
+    for name, ok, allowed in rules:
+        if not ok(getattr(cfg, name)):
+            raise ValueError(f"{name}={getattr(cfg, name)!r}: must be {allowed}")
+
+
 class Act(NamedTuple):
     """What PPO.act returns for one step; all tensors detached."""
     actions: torch.Tensor    # (N, A) sampled a ~ pi(.|s)

@@ -324,6 +324,59 @@ def test_blowup_is_reset_and_counted():
     env.close()
 
 
+def outputs_finite(obs, rew, ex):
+    arrays = [obs, rew, ex["phi"], ex["phi_next"], *ex["state"].values(), *ex["rew_terms"].values()]
+    return all(torch.isfinite(x.float()).all() for x in arrays)
+
+
+@pytest.mark.parametrize("inject", ["action", "base_velocity"])
+def test_a_nan_is_one_blowup_and_leaves_no_trace(inject):
+    # a NaN in Bullet stays in a wheel's velocity motor through resets (its torque reads NaN,
+    # the wheel no longer tracks): the robot must come back in a new body
+    env = make(n=3, actuator_model=True)                           # robot 0 walks; drive state too
+    env.reset()
+    (w,) = env.worlds
+    first = zeros(env)
+    if inject == "action":
+        first[0, [2, 3]] = torch.tensor([math.nan, math.inf])      # LF knee, LF wheel
+    else:
+        w.p.resetBaseVelocity(w.bodies[0], [math.nan, 0, 0], [0, 0, 0])
+    drive = zeros(env)
+    drive[:, env_aow.WHEEL_JOINTS] = 1.0                           # 10 rad/s
+    blowups, nonfinite = [], []
+    for t in range(50):
+        obs, rew, done, ex = env.step(first if t == 0 else drive if t >= 30 else zeros(env))
+        assert outputs_finite(obs, rew, ex), t
+        blowups.append(ex["blowups"])
+        nonfinite.append(ex["nonfinite_actions"])
+        if t == 0:
+            assert done.tolist() == [True, False, False] and not ex["time_outs"][0]
+            assert rew[0] == 0 and ex["style_switched"][0]
+    assert blowups == [1] + [0] * 49
+    assert nonfinite == [int(inject == "action")] + [0] * 49
+    # back to normal: robot 0's wheels track 10 rad/s like the others', nothing NaN inside
+    np.testing.assert_allclose(w.qd[:, env_aow.WHEEL_JOINTS], 10.0, atol=0.5)
+    for name in ("tau", "drive_tau", "drive_hist", "last_a", "qd_prev", "q", "lin_w", "phi"):
+        assert np.isfinite(getattr(w, name)).all(), name
+    env.close()
+
+
+def test_full_wheel_speed_is_no_blowup():
+    # action 10 = clip_actions: 10 x wheel_vel_scale 10 = 100 rad/s, Bullet's joint speed cap
+    env = make(n=3, joint_vel_termination=False)
+    env.reset()
+    (w,) = env.worlds
+    a = zeros(env)
+    a[:, env_aow.WHEEL_JOINTS] = 10.0
+    fastest = 0.0
+    for _ in range(50):
+        obs, rew, done, ex = env.step(a)
+        assert ex["blowups"] == 0 and outputs_finite(obs, rew, ex)
+        fastest = max(fastest, np.abs(w.qd[:, env_aow.WHEEL_JOINTS]).max())
+    assert 95 < fastest <= 100.5                                    # at the cap, which is legal
+    env.close()
+
+
 def test_frames_match_phi_through_motion_data():
     env = make(n=3)
     env.reset()

@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -84,7 +85,8 @@ def max_vel_error(clip):
 # ---------------------------------------------------------------------------------------
 def test_save_load_round_trip_is_exact(tmp_path):
     clip = analytic_clip(h=0.02)
-    clip.frames[:, S["wheel_pos_b"]] += np.random.default_rng(0).normal(size=(51, 12))
+    # full-mantissa floats; 0.1 m keeps the wheels within MotionSettings.max_wheel_reach
+    clip.frames[:, S["wheel_pos_b"]] += 0.1 * np.random.default_rng(0).normal(size=(51, 12))
     clip.weight, clip.loop_mode = 0.1 + 0.2, "Wrap"                 # 0.30000000000000004
     back = md.load_clip(md.save_clip(clip, tmp_path / "c.json"))
     assert np.array_equal(back.frames, clip.frames) and back.frames.dtype == np.float64
@@ -119,7 +121,10 @@ MALFORMED = [
     ("zero_duration", lambda d: d.update(FrameDuration=0), ["FrameDuration", "> 0", "got 0"]),
     ("text_duration", lambda d: d.update(FrameDuration="0.1"), ["FrameDuration", "'0.1'"]),
     ("loop_mode", lambda d: d.update(LoopMode="Loop"), ["LoopMode", "'Loop'", "Wrap"]),
-    ("negative_weight", lambda d: d.update(MotionWeight=-1.0), ["MotionWeight", ">= 0"]),
+    ("negative_weight", lambda d: d.update(MotionWeight=-1.0), ["MotionWeight", "> 0", "-1.0"]),
+    ("zero_weight", lambda d: d.update(MotionWeight=0), ["MotionWeight", "> 0", "got 0"]),
+    ("nan_weight", lambda d: d.update(MotionWeight=float("nan")), ["MotionWeight", "finite", "nan"]),
+    ("text_weight", lambda d: d.update(MotionWeight="1"), ["MotionWeight", "'1'"]),
     ("row_not_list", lambda d: d["Frames"].__setitem__(6, 3.0), ["Frames, frame 6", "list"]),
 ]
 
@@ -190,6 +195,210 @@ def test_module_core_does_not_import_torch():
     code = f"import sys; sys.path.insert(0, {str(ROOT)!r}); import motion_data; print('torch' in sys.modules)"
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.stdout.strip() == "False", res.stdout + res.stderr
+
+
+# ---------------------------------------------------------------------------------------
+# One definition of a valid clip: `check`, load_clip and MotionSampler refuse the same files
+# ---------------------------------------------------------------------------------------
+SCRIPT = str(ROOT / "motion_data.py")
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, SCRIPT, *map(str, args)], capture_output=True, text=True)
+
+
+def raw_clip(path, data):
+    """The file's content as a Clip, not validated: what training would get without load_clip."""
+    return md.Clip(str(path), np.array(data["Frames"], dtype=np.float64), data["FrameDuration"],
+                   data["LoopMode"], data.get("MotionWeight", 1.0))
+
+
+# the files a user measured passing `check` and then failing in training, or passing both
+REPORTED = [
+    ("3_frames_over_2us", lambda d: d.update(Frames=d["Frames"][:3], FrameDuration=1e-6),
+     "FrameDuration", ["1e-06 s", "outside [0.001, 1] s", "frame_duration_range"]),
+    ("weight_0", lambda d: d.update(MotionWeight=0), "MotionWeight", ["> 0", "got 0"]),
+    ("height_1e30", set_frame(4, 2, 1e30), "Frames, frame 4",
+     ["base height (column 2) is 1e+30 m", "outside [-1, 5] m", "base_height_range"]),
+]
+
+
+@pytest.mark.parametrize("case,edit,field,expected", REPORTED, ids=[r[0] for r in REPORTED])
+def test_reported_clips_are_refused_by_check_load_and_sampler_alike(tmp_path, case, edit, field, expected):
+    data = good_json()
+    edit(data)
+    path = tmp_path / f"{case}.json"
+    path.write_text(json.dumps(data))
+    res = run_cli("check", path)
+    assert res.returncode == 1 and res.stderr == "", res.stdout + res.stderr
+    line, = res.stdout.splitlines()
+    assert line.startswith(f"BAD  {path}: {field}: ") and all(s in line for s in expected), line
+    with pytest.raises(md.MotionFileError) as err:
+        md.load_clip(path)
+    assert f"BAD  {err.value}" == line and err.value.file == str(path)
+    # the sampler, handed the file's content without load_clip, refuses it with the same words
+    with pytest.raises(md.MotionFileError) as err2:
+        md.MotionSampler([raw_clip(path, data)])
+    assert str(err2.value) == str(err.value)
+
+
+def frames_with(k, cols, values, F=11):
+    """good_json's frames (the first F, repeated if F > 11) with frame k's columns set."""
+    fr = np.array(good_json()["Frames"])
+    fr = np.concatenate([fr] * (F // len(fr) + 1))[:F]
+    fr[k, cols] = values
+    return fr.tolist()
+
+
+TAU = 2 * math.pi
+# (case, file edit, None = accepted or the substrings of the refusal). Each range of
+# MotionSettings at its edge: the bound itself is accepted, a little beyond it refused.
+RANGES = [
+    ("frame_duration_min", lambda d: d.update(FrameDuration=1e-3, Frames=frames_with(0, [], [], F=21)), None),
+    ("frame_duration_below", lambda d: d.update(FrameDuration=0.99e-3, Frames=frames_with(0, [], [], F=21)),
+     ["FrameDuration: is 0.00099 s", "frame_duration_range"]),
+    ("frame_duration_max", lambda d: d.update(FrameDuration=1.0), None),
+    ("frame_duration_above", lambda d: d.update(FrameDuration=1.001), ["FrameDuration: is 1.001 s"]),
+    # duration T = (F - 1) FrameDuration against one policy step dt = 0.02 s, both loop modes
+    ("one_step_long", lambda d: d.update(FrameDuration=0.01, Frames=d["Frames"][:3]), None),
+    ("shorter_than_a_step", lambda d: d.update(FrameDuration=0.01, Frames=d["Frames"][:2]),
+     ["Frames: 2 frames", "= 0.01 s", "shorter than one policy step dt = 0.02 s"]),
+    ("wrap_shorter_than_a_step", lambda d: d.update(FrameDuration=0.01, Frames=d["Frames"][:2],
+                                                    LoopMode="Wrap"), ["shorter than one policy step"]),
+    ("tiny_weight", lambda d: d.update(MotionWeight=1e-300), None),
+    ("inf_weight", lambda d: d.update(MotionWeight=float("inf")), ["MotionWeight", "finite", "inf"]),
+    ("height_min", set_frame(3, 2, -1.0), None),
+    ("height_below", set_frame(3, 2, -1.001), ["Frames, frame 3", "base height", "-1.001 m"]),
+    ("height_max", set_frame(3, 2, 5.0), None),
+    ("height_above", set_frame(3, 2, 5.001), ["Frames, frame 3", "base height", "5.001 m"]),
+    ("height_in_mm", set_frame(0, 2, 640.0), ["Frames, frame 0", "640 m"]),
+    # speeds are norms of the 3-vectors: (15, 15, 0) is 21.2 m/s though each part is < 20
+    ("lin_speed_max", lambda d: d.update(Frames=frames_with(5, slice(23, 26), [12.0, 16.0, 0.0])), None),
+    ("lin_speed_above", lambda d: d.update(Frames=frames_with(5, slice(23, 26), [20.001, 0, 0])),
+     ["Frames, frame 5", "base linear speed |columns 23-25| is 20.001 m/s, above 20 m/s", "max_lin_speed"]),
+    ("lin_speed_norm", lambda d: d.update(Frames=frames_with(5, slice(23, 26), [15.0, 15.0, 0.0])),
+     ["Frames, frame 5", "21.2132 m/s"]),
+    ("ang_speed_max", lambda d: d.update(Frames=frames_with(6, slice(26, 29), [0.0, 0.0, -50.0])), None),
+    ("ang_speed_above", lambda d: d.update(Frames=frames_with(6, slice(26, 29), [0, 0, -50.001])),
+     ["Frames, frame 6", "base angular speed |columns 26-28| is 50.001 rad/s", "max_ang_speed"]),
+    ("ang_speed_in_deg", lambda d: d.update(Frames=frames_with(6, slice(26, 29), [0, 84.2, 0])),
+     ["Frames, frame 6", "84.2 rad/s"]),
+    ("joint_speed_max", lambda d: d.update(Frames=frames_with(2, [29, 32], [100.0, -100.0])), None),
+    ("joint_speed_above", set_frame(2, 30, 100.001),
+     ["Frames, frame 2", "LF_HFE velocity (column 30) is 100.001 rad/s, outside +-100", "max_joint_speed"]),
+    ("wheel_speed_above", set_frame(2, 32, -100.001), ["Frames, frame 2", "LF_WHEEL velocity (column 32)"]),
+    ("leg_angle_max", lambda d: d.update(Frames=frames_with(1, [8, 21], [TAU, -TAU])), None),
+    ("leg_angle_above", set_frame(1, 21, -TAU - 1e-3),
+     ["Frames, frame 1", "RH_KFE position (column 21) is -6.28419 rad, outside +-6.28319", "max_leg_angle"]),
+    ("leg_angle_above_plus", set_frame(1, 8, TAU + 1e-3), ["Frames, frame 1", "LF_HFE position (column 8)"]),
+    ("leg_angle_in_deg", set_frame(7, 7, 45.0), ["Frames, frame 7", "LF_HAA position (column 7)"]),
+    ("wheel_angle_unbounded", set_frame(1, 10, 1000.0), None),   # LF_WHEEL: unwrapped, grows
+    # wheel centre distance |(1, 1, 0.5)| = 1.5 exactly
+    ("wheel_reach_max", lambda d: d.update(Frames=frames_with(8, slice(54, 57), [1.0, 1.0, -0.5])), None),
+    ("wheel_reach_above", lambda d: d.update(Frames=frames_with(8, slice(54, 57), [1.0, 1.0, -0.51])),
+     ["Frames, frame 8", "RH wheel centre's distance from the base |columns 54-56| is 1.50336 m, above 1.5 m",
+      "max_wheel_reach"]),
+]
+
+
+@pytest.mark.parametrize("case,edit,expected", RANGES, ids=[r[0] for r in RANGES])
+def test_plausible_ranges_at_their_edges(tmp_path, case, edit, expected):
+    data = good_json()
+    edit(data)
+    path = tmp_path / f"{case}.json"
+    path.write_text(json.dumps(data))
+    if expected is None:
+        clip = md.load_clip(path)                                    # nothing changed on the way
+        assert np.array_equal(clip.frames, np.array(data["Frames"]))
+        md.MotionSampler([clip])                                     # and training takes it
+        return
+    with pytest.raises(md.MotionFileError) as err:
+        md.load_clip(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: ") and all(s in msg for s in expected), msg
+    with pytest.raises(md.MotionFileError) as err2:
+        md.MotionSampler([raw_clip(path, data)])
+    assert str(err2.value) == msg
+
+
+def test_ranges_are_settings_and_the_sampler_uses_its_own_dt(tmp_path):
+    data = good_json()
+    data["Frames"][0][2] = 5.5
+    path = tmp_path / "on_a_box.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(md.MotionFileError, match="base_height_range"):
+        md.load_clip(path)
+    wide = replace(md.SETTINGS, base_height_range=(-1.0, 6.0))
+    clip = md.load_clip(path, settings=wide)
+    assert clip.frames[0, 2] == 5.5
+    md.MotionSampler([clip], settings=wide)                         # the sampler follows them
+    with pytest.raises(md.MotionFileError, match="base_height_range"):
+        md.MotionSampler([clip])
+    # a clip of T = 0.04 s: one step of 0.02 s fits, one of 0.05 s does not, named so
+    clip = constant_clip("two_steps.json", F=3, h=0.02)
+    md.MotionSampler([clip], dt=0.02)
+    with pytest.raises(md.MotionFileError, match=r"two_steps\.json: Frames: .*dt = 0\.05 s"):
+        md.MotionSampler([clip], dt=0.05)
+
+
+def test_public_layout_ranges(tmp_path):
+    path = public_clip(tmp_path / "dog_pace.txt", 39)
+    data = json.loads(path.read_text())
+    data["Frames"][5][18] = 7.0                                      # the last leg angle
+    path.write_text(json.dumps(data))
+    with pytest.raises(md.MotionFileError, match=r"dog_pace\.txt: Frames, frame 5: leg angle "
+                                                 r"\(column 18\) is 7 rad, outside \+-6\.28319"):
+        md.load_clip(path)
+    data["Frames"][5][18], data["Frames"][9][2] = 0.0, 450.0         # height in mm
+    path.write_text(json.dumps(data))
+    with pytest.raises(md.MotionFileError, match=r"frame 9: base height \(column 2\) is 450 m"):
+        md.load_clip(path)
+
+
+# ---------------------------------------------------------------------------------------
+# The shell: a file that cannot be read or written is one line and exit status 2
+# ---------------------------------------------------------------------------------------
+def one_line(res, status, starts):
+    assert res.returncode == status and res.stderr == "", res.stdout + res.stderr
+    line, = res.stdout.splitlines()
+    assert line.startswith(starts), line
+    return line
+
+
+def test_check_a_folder_or_a_missing_file(tmp_path):
+    missing = tmp_path / "nope.json"
+    one_line(run_cli("check", tmp_path), 2, f"BAD  {tmp_path}: file: cannot be read (Is a directory)")
+    one_line(run_cli("check", missing), 2, f"BAD  {missing}: file: cannot be read (No such file")
+    # several files: one line each, and the unreadable one decides the status
+    good = md.save_clip(analytic_clip(h=0.1), tmp_path / "good.json")
+    bad = tmp_path / "weight_0.json"
+    bad.write_text(json.dumps({**good_json(), "MotionWeight": 0}))
+    res = run_cli("check", good, bad, missing)
+    assert res.returncode == 2 and res.stderr == "" and [l[:4] for l in res.stdout.splitlines()] == [
+        "OK  ", "BAD ", "BAD "], res.stdout
+    # a file that is not text at all is an invalid clip (1), not an unreadable one
+    binary = tmp_path / "image.json"
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
+    one_line(run_cli("check", binary), 1, f"BAD  {binary}: JSON: not UTF-8 text (byte 0)")
+
+
+def test_reverse_refuses_a_missing_folder_and_creates_nothing(tmp_path):
+    src = md.save_clip(analytic_clip(h=0.05), tmp_path / "stand_up.json")
+    out = tmp_path / "typo" / "sit_down.json"
+    line = one_line(run_cli("reverse", src, out), 2, f"BAD  {out}: file: cannot be written")
+    assert f"the folder {str(out.parent)!r} does not exist" in line and "not created" in line
+    assert not out.parent.exists()
+    with pytest.raises(md.MotionFileError, match="does not exist"):  # the library alike
+        md.save_clip(analytic_clip(h=0.05), out)
+    one_line(run_cli("reverse", src, tmp_path), 2, f"BAD  {tmp_path}: file: cannot be written (Is a directory)")
+    one_line(run_cli("reverse", tmp_path / "nope.json", tmp_path / "x.json"), 2,
+             f"BAD  {tmp_path / 'nope.json'}: file: cannot be read (No such file")
+    one_line(run_cli("reverse", tmp_path, tmp_path / "x.json"), 2, f"BAD  {tmp_path}: file: cannot be read")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["stand_up.json"]
+    # an input that is read but invalid: status 1, like check
+    bad = tmp_path / "weight_0.json"
+    bad.write_text(json.dumps({**good_json(), "MotionWeight": 0}))
+    one_line(run_cli("reverse", bad, tmp_path / "x.json"), 1, f"BAD  {bad}: MotionWeight")
 
 
 # ---------------------------------------------------------------------------------------
@@ -322,11 +531,12 @@ def test_sampler_follows_motion_weight():
     assert abs(share_b - 0.75) < 0.015, share_b
     share_frames = (sampler.sample_frames(20000)[:, 2] < 0.4).mean()
     assert abs(share_frames - 0.75) < 0.015
-    # a clip of weight 0 is never drawn
-    only_b = md.MotionSampler([constant_clip("a.json", 0.5, weight=0.0), b], seed=2)
-    assert (only_b.sample(5000)[0][:, 6] < 0.4).all()
-    with pytest.raises(ValueError, match="MotionWeight 0.*a.json, b.json"):
-        md.MotionSampler([constant_clip("a.json", weight=0.0), constant_clip("b.json", weight=0.0)])
+    # a clip of weight 0 is refused, like `check` refuses it, even beside a valid one
+    with pytest.raises(md.MotionFileError, match=r"^a\.json: MotionWeight: must be a finite number > 0"):
+        md.MotionSampler([constant_clip("a.json", 0.5, weight=0.0), b], seed=2)
+    # huge weights: the shares still come out (a plain sum of the two would be inf)
+    big = md.MotionSampler([constant_clip("a.json", weight=1e308), constant_clip("b.json", weight=1e308)])
+    assert np.allclose(big._p, [0.5, 0.5])
 
 
 def test_sampler_next_state_is_one_step_later():
@@ -337,7 +547,8 @@ def test_sampler_next_state_is_one_step_later():
     assert np.allclose(step, 0.04, atol=1e-5)                          # float32 of values <= 1
     # Clamp start times stop at T - dt, so s' never runs into the held end (step would be 0)
     assert phi_s[:, 10].max().item() <= 2.0 * (0.5 - 0.02) + 1e-5
-    with pytest.raises(ValueError, match="short.json: lasts 0.0100 s, shorter than one step"):
+    with pytest.raises(md.MotionFileError, match=r"short\.json: Frames: .*= 0\.01 s, shorter "
+                                                 r"than one policy step dt = 0\.02 s"):
         md.MotionSampler([constant_clip("short.json", F=2, h=0.01)], dt=0.02)
 
 

@@ -321,7 +321,7 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
     # where one side had no robot-steps)
     walk = table["walk"]
     parts = [v for v in (walk["lin_vel_error_forward_m_s"], walk["lin_vel_error_backward_m_s"])
-             if v == v]
+             if v is not None]
     assert parts and min(parts) - 1e-6 <= walk["lin_vel_error_m_s"] <= max(parts) + 1e-6
     # a walking robot's mean base height: above the ground, below the 2 m drop height
     assert 0.0 < walk["mean_base_height_m"] < 2.0
@@ -337,7 +337,8 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
 
 
 @pytest.mark.slow
-def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
+@pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_or_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path, stop):
     import signal
     import subprocess
     import sys
@@ -352,10 +353,10 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
     deadline = time.time() + 120
     while time.time() < deadline and not (metrics.exists() and metrics.read_text().count("\n") >= 3):
         time.sleep(0.2)
-    os.killpg(proc.pid, signal.SIGINT)
+    os.killpg(proc.pid, getattr(signal, stop))
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err[-2000:]
-    assert "interrupted: checkpoint at iteration" in err
+    assert f"interrupted by {stop}: checkpoint at iteration" in err
     state = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)
     assert 2 <= state["iteration"] < 1000
 
