@@ -196,3 +196,23 @@ def test_a_truncated_standup_clip_is_named_before_the_robots_are_built(tmp_path)
     bad.write_text((ROOT / "data" / "standup.json").read_text()[:500])
     with pytest.raises(multiamp.ConfigError, match="standup.json"):
         multiamp.standing_frames(bad)
+
+
+@pytest.mark.slow
+def test_a_killed_worker_stops_the_trainer_with_one_line_naming_it(tmp_path):
+    proc = subprocess.Popen([sys.executable, str(ROOT / "multiamp.py"), "train", "--preset", "smoke",
+                             "--iterations", "1000", "--runs-dir", str(tmp_path), "--run-name", "w",
+                             "--no-eval"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    metrics = tmp_path / "w" / "metrics.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (metrics.exists() and metrics.read_text().count("\n") >= 3):
+        time.sleep(0.05)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+    assert children, "the smoke preset runs one worker process"
+    os.kill(int(children[0]), signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err[-2000:]
+    lines = [line for line in err.splitlines() if line.startswith("multiamp: env_aow worker")]
+    assert len(lines) == 1 and f"pid {children[0]}" in lines[0] and "SIGKILL" in lines[0], err[-1500:]
+    assert "checkpoint.pt keeps iteration" in lines[0] and "Traceback" not in err
