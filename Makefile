@@ -10,7 +10,7 @@ RUN    ?= paper
 ARGS   ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help test test-fast train show eval play bench data clean
+.PHONY: help test test-fast train show eval play bench bench-ppo data clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F ':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -41,6 +41,13 @@ play: $(STAMP)  ## render runs/$(RUN) through walk, duck, stand, drive, sit -> p
 
 bench: $(STAMP)  ## measure simulation throughput of the batched environment
 	$(PY) env_aow.py bench $(ARGS)
+
+$(VENV)/.bench-installed: tests/requirements-bench.txt $(STAMP)
+	$(PY) -m pip install --disable-pip-version-check -q -r tests/requirements-bench.txt
+	@touch $@
+
+bench-ppo: $(VENV)/.bench-installed  ## ppo.py copied alone vs stable-baselines3: HalfCheetah-v5, Ant-v5, 3 seeds, 1M steps
+	$(PY) tests/bench_ppo.py $(ARGS)
 
 data: $(STAMP)  ## regenerate the motion clips in data/ from scratch
 	$(PY) data/generate.py $(ARGS)

@@ -91,7 +91,20 @@ class PPOConfig:
     """running mean/std observation normaliser (rsl_rl EmpiricalNormalization; legged_gym
     itself scales observations by hand instead)."""
     obs_norm_eps: float = 1e-2
-    """added to the std before dividing (rsl_rl EmpiricalNormalization)."""
+    """added to the std before dividing (rsl_rl EmpiricalNormalization; stable-baselines3's
+    VecNormalize: 1e-8, inside the square root)."""
+    obs_clip: float = 0.0
+    """> 0: normalised observations clipped to +-obs_clip (stable-baselines3 VecNormalize: 10);
+    0: no clip (rsl_rl)."""
+    activation: str = "elu"
+    """between hidden layers: "elu" (rsl_rl, legged_gym) or "tanh" (stable-baselines3, CleanRL)."""
+    orthogonal_init: bool = False
+    """True: orthogonal weights, zero biases, gain sqrt(2) on hidden layers, 0.01 on the policy's
+    last layer and 1 on the value's (stable-baselines3, CleanRL; Andrychowicz et al. 2021);
+    False: PyTorch's default initialisation (rsl_rl)."""
+    clip_value_loss: bool = True
+    """True: the clipped value loss of rsl_rl (value moves at most clip_param a step from the
+    roll-out's V); False: the plain squared error (stable-baselines3's default)."""
     seed: int = 0
     """seeds network initialisation and PPO's own generator (convention here)."""
 
@@ -105,6 +118,8 @@ def check_ppo_config(cfg: PPOConfig) -> None:
     rules += [(name, lambda v: v >= 0, ">= 0") for name in ("value_coef", "entropy_coef", "obs_norm_eps")]
     rules += [("gamma", lambda v: 0 < v <= 1, "in (0, 1]"), ("lam", lambda v: 0 <= v <= 1, "in [0, 1]"),
               ("schedule", lambda v: v in ("adaptive", "fixed"), "'adaptive' or 'fixed'"),
+              ("activation", lambda v: v in ACTIVATIONS, f"one of {sorted(ACTIVATIONS)}"),
+              ("obs_clip", lambda v: v >= 0, ">= 0 (0: no clip)"),
               ("actor_hidden", widths_ok, "widths >= 1"), ("critic_hidden", widths_ok, "widths >= 1")]
     for name, ok, allowed in rules:
         if not ok(getattr(cfg, name)):
@@ -161,9 +176,12 @@ def surrogate_loss(log_prob, old_log_prob, advantages, clip_param: float):
     return -torch.min(unclipped, clipped).mean()
 
 
-def value_loss(values, old_values, returns, clip_param: float):
+def value_loss(values, old_values, returns, clip_param: float, clipped: bool = True):
     """Clipped value loss (rsl_rl, after OpenAI baselines): the new value may not gain from
-    moving more than clip_param away from the value seen during the roll-out."""
+    moving more than clip_param away from the value seen during the roll-out. clipped=False:
+    the plain E[(V - R)^2] (stable-baselines3)."""
+    if not clipped:
+        return (values - returns).pow(2).mean()
     # V_clip = V_old + clip(V - V_old, -eps, eps)
     v_clipped = old_values + (values - old_values).clamp(-clip_param, clip_param)  # (M,)
     # L^V = E[max((V - R)^2, (V_clip - R)^2)]
@@ -192,13 +210,23 @@ def adaptive_lr(lr: float, kl: float, desired_kl: float, factor: float = 1.5,
 # ---------------------------------------------------------------------------------------
 # Networks
 # ---------------------------------------------------------------------------------------
-def mlp(num_in: int, hidden: tuple, num_out: int) -> nn.Sequential:
-    """Linear layers with ELU between them, none after the last (legged_gym)."""
+ACTIVATIONS = {"elu": nn.ELU, "tanh": nn.Tanh}
+
+
+def mlp(num_in: int, hidden: tuple, num_out: int, activation: str = "elu",
+        orthogonal_gain: float = None) -> nn.Sequential:
+    """Linear layers with an activation between them, none after the last (legged_gym).
+    orthogonal_gain: orthogonal init, gain sqrt(2) inside and this on the last layer, biases 0."""
     layers, width = [], num_in
     for h in hidden:
-        layers += [nn.Linear(width, h), nn.ELU()]
+        layers += [nn.Linear(width, h), ACTIVATIONS[activation]()]
         width = h
     layers.append(nn.Linear(width, num_out))
+    if orthogonal_gain is not None:
+        linears = [layer for layer in layers if isinstance(layer, nn.Linear)]
+        for layer, gain in zip(linears, [math.sqrt(2)] * (len(linears) - 1) + [orthogonal_gain]):
+            nn.init.orthogonal_(layer.weight, gain)
+            nn.init.zeros_(layer.bias)
     return nn.Sequential(*layers)
 
 
@@ -207,9 +235,9 @@ class ObsNormalizer(nn.Module):
     and steps pooled), merged batch by batch with Chan et al.'s parallel formula. Updated by
     PPO.act in train mode only."""
 
-    def __init__(self, num_obs: int, eps: float = 1e-2):
+    def __init__(self, num_obs: int, eps: float = 1e-2, clip: float = 0.0):
         super().__init__()
-        self.eps = eps
+        self.eps, self.clip = eps, clip
         self.register_buffer("mean", torch.zeros(num_obs))  # (O,)
         self.register_buffer("var", torch.ones(num_obs))  # (O,)
         self.register_buffer("count", torch.zeros((), dtype=torch.long))
@@ -232,8 +260,9 @@ class ObsNormalizer(nn.Module):
         self.count.fill_(total)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # x_hat = (x - mu) / (sigma + eps)
-        return (x - self.mean) / (torch.sqrt(self.var) + self.eps)
+        # x_hat = (x - mu) / (sigma + eps), clipped to +-clip if clip > 0
+        x_hat = (x - self.mean) / (torch.sqrt(self.var) + self.eps)
+        return x_hat.clamp(-self.clip, self.clip) if self.clip > 0 else x_hat
 
 
 class ActorCritic(nn.Module):
@@ -242,10 +271,11 @@ class ActorCritic(nn.Module):
 
     def __init__(self, num_obs: int, num_actions: int, cfg: PPOConfig):
         super().__init__()
-        self.normalizer = ObsNormalizer(num_obs, cfg.obs_norm_eps) if cfg.normalize_obs \
+        self.normalizer = ObsNormalizer(num_obs, cfg.obs_norm_eps, cfg.obs_clip) if cfg.normalize_obs \
             else nn.Identity()
-        self.actor = mlp(num_obs, tuple(cfg.actor_hidden), num_actions)
-        self.critic = mlp(num_obs, tuple(cfg.critic_hidden), 1)
+        ortho = cfg.orthogonal_init
+        self.actor = mlp(num_obs, tuple(cfg.actor_hidden), num_actions, cfg.activation, 0.01 if ortho else None)
+        self.critic = mlp(num_obs, tuple(cfg.critic_hidden), 1, cfg.activation, 1.0 if ortho else None)
         self.log_std = nn.Parameter(torch.full((num_actions,), math.log(cfg.init_std)))  # (A,)
 
     def mean_std(self, obs_n: torch.Tensor):
@@ -416,7 +446,7 @@ class PPO:
                     for group in self.optimizer.param_groups:
                         group["lr"] = self.learning_rate
                 l_surr = surrogate_loss(log_prob, old_lp[idx], adv[idx], cfg.clip_param)
-                l_value = value_loss(values, old_v[idx], ret[idx], cfg.clip_param)
+                l_value = value_loss(values, old_v[idx], ret[idx], cfg.clip_param, cfg.clip_value_loss)
                 # PPO Eq. 9, as a loss: L = -L^CLIP + c_1 L^V - c_2 H[pi]
                 loss = l_surr + cfg.value_coef * l_value - cfg.entropy_coef * entropy
                 self.optimizer.zero_grad()

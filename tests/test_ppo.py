@@ -209,6 +209,40 @@ def test_value_loss_by_hand():
     # 1: V=0.1 inside the clip: (0.1-1)^2 = 0.81 both ways
     # mean = (0.64 + 0.81) / 2 = 0.725
     torch.testing.assert_close(value_loss(values, old, ret, 0.2), torch.tensor(0.725))
+    # unclipped (stable-baselines3): ((0.5-1)^2 + (0.1-1)^2) / 2 = (0.25 + 0.81) / 2 = 0.53
+    torch.testing.assert_close(value_loss(values, old, ret, 0.2, clipped=False), torch.tensor(0.53))
+    # far from its target the clip freezes V: V_old = 0, R = 100, V = 5 moved past 0.2, so the
+    # loss is (0.2 - 100)^2 and its gradient in V is 0; unclipped it is 2 (5 - 100) = -190
+    v = torch.tensor([5.0], requires_grad=True)
+    value_loss(v, torch.zeros(1), torch.full((1,), 100.0), 0.2).backward()
+    assert v.grad.item() == 0.0
+    v.grad = None
+    value_loss(v, torch.zeros(1), torch.full((1,), 100.0), 0.2, clipped=False).backward()
+    assert v.grad.item() == pytest.approx(-190.0)
+
+
+def test_orthogonal_init_gains_on_the_built_network():
+    net = PPO(6, 2, 4, small_cfg(orthogonal_init=True, activation="tanh")).actor_critic
+    def linears(m):
+        return [layer for layer in m if isinstance(layer, torch.nn.Linear)]
+    for module, last_gain in ((net.actor, 0.01), (net.critic, 1.0)):
+        layers = linears(module)
+        assert all(isinstance(m, torch.nn.Tanh) for m in module if not isinstance(m, torch.nn.Linear))
+        for layer, gain in zip(layers, [2 ** 0.5] * (len(layers) - 1) + [last_gain]):
+            w = layer.weight.detach()                       # (out, in): orthogonal rows or columns
+            gram = w @ w.T if w.shape[0] <= w.shape[1] else w.T @ w
+            torch.testing.assert_close(gram, gain ** 2 * torch.eye(gram.shape[0]), atol=1e-5, rtol=0)
+            assert torch.all(layer.bias == 0)
+    # the default stays PyTorch's (rsl_rl): ELU, and the biases are not zero
+    default = PPO(6, 2, 4, small_cfg()).actor_critic
+    assert isinstance(default.actor[1], torch.nn.ELU) and linears(default.actor)[0].bias.abs().sum() > 0
+
+
+def test_normaliser_clip_limits_the_normalised_observations():
+    norm = ObsNormalizer(2, eps=1e-8, clip=3.0)
+    norm.update(torch.tensor([[0.0, 0.0], [2.0, 2.0]]))   # mean 1, std 1
+    # (10 - 1) / 1 = 9 -> 3;  (-1 - 1) / 1 = -2 stays
+    torch.testing.assert_close(norm(torch.tensor([[10.0, -1.0]])), torch.tensor([[3.0, -2.0]]))
 
 
 def test_gaussian_helpers_match_torch_distributions():
