@@ -278,7 +278,15 @@ def check_clip(clip: Clip, settings: MotionSettings = SETTINGS) -> Clip:
     is one training takes. The only exception is by design: a pose-only clip (public layout)
     is valid here and refused by phi and the sampler (see pose_only_message).
     """
-    st, f, fd, w = settings, clip.name, clip.frame_duration, clip.weight
+    _check_header(clip, settings)
+    _check_table(clip, settings)
+    _check_ranges(clip, settings)
+    return clip
+
+
+def _check_header(clip: Clip, st: MotionSettings) -> None:
+    """Layout, FrameDuration, LoopMode and MotionWeight."""
+    f, fd, w = clip.name, clip.frame_duration, clip.weight
     if clip.layout not in LAYOUT_DIMS:
         raise MotionFileError(f, "layout", f"unknown layout {clip.layout!r}; one of {tuple(LAYOUT_DIMS)}")
     if not _is_number(fd) or not math.isfinite(fd) or fd <= 0:
@@ -293,7 +301,11 @@ def check_clip(clip: Clip, settings: MotionSettings = SETTINGS) -> Clip:
     # data at all; leave such a clip out of TrainConfig.clips instead
     if not _is_number(w) or not math.isfinite(w) or w <= 0:
         raise MotionFileError(f, "MotionWeight", f"must be a finite number > 0, got {w!r}")
-    frames = np.asarray(clip.frames)
+
+
+def _check_table(clip: Clip, st: MotionSettings) -> None:
+    """The frames' shape, duration (one transition at least), finiteness, unit quaternions."""
+    f, fd, frames = clip.name, clip.frame_duration, np.asarray(clip.frames)
     if frames.ndim != 2:
         raise MotionFileError(f, "Frames", f"must be a table of rows, got shape {frames.shape}")
     if frames.shape[0] < 2:
@@ -323,14 +335,19 @@ def check_clip(clip: Clip, settings: MotionSettings = SETTINGS) -> Clip:
         raise MotionFileError(f, "Frames", f"quaternion (columns 3-6, x y z w) has norm "
                               f"{norm[k]:.6f}, not 1 within {st.quat_norm_tol:g} "
                               f"(quaternions are not renormalised)", frame=k)
-    # plausible ranges, MotionSettings says why each; root x, y have none (a clip may travel)
+
+
+def _check_ranges(clip: Clip, st: MotionSettings) -> None:
+    """Plausible ranges, MotionSettings says why each; root x, y have none (a clip may travel)."""
+    f, frames = clip.name, np.asarray(clip.frames)
+    F = frames.shape[0]
     _outside(f, frames[:, 2:3], *st.base_height_range, lambda i: "base height (column 2)",
              "m", "base_height_range")
     if clip.pose_only:           # columns 7-18: the 12 leg angles; no wheels, no velocities
         legs = 7 + np.arange(12)
         _outside(f, frames[:, legs], -st.max_leg_angle, st.max_leg_angle,
                  lambda i: f"leg angle (column {legs[i]})", "rad", "max_leg_angle")
-        return clip
+        return
     s = FRAME_SLICES
     legs = s["joint_pos"].start + LEG_JOINTS                               # (12,) columns
     _outside(f, frames[:, legs], -st.max_leg_angle, st.max_leg_angle,
@@ -350,7 +367,6 @@ def check_clip(clip: Clip, settings: MotionSettings = SETTINGS) -> Clip:
     _outside(f, reach, None, st.max_wheel_reach,
              lambda i: f"{LEGS[i]} wheel centre's distance from the base |columns "
                        f"{w0 + 3 * i}-{w0 + 3 * i + 2}|", "m", "max_wheel_reach")
-    return clip
 
 
 def load_clip(path, layout: str = "auto", settings: MotionSettings = SETTINGS) -> Clip:

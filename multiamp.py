@@ -326,8 +326,7 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
             check_learners(it, agent, discs, {**disc_metrics, **ppo_metrics})
             steps = cfg.ppo.num_steps * env.num_envs
             metrics = {"iteration": it + 1, "time/steps_per_s": steps / (time.time() - t0),
-                       "time/total_steps": (it + 1) * steps,
-                       **stats.summary(), **disc_metrics, **ppo_metrics}
+                       "time/total_steps": (it + 1) * steps, **stats.summary(), **disc_metrics, **ppo_metrics}
             logger.write(metrics)
             bar.update(1)
             bar.set_postfix(steps_s=f"{metrics['time/steps_per_s']:.0f}",
@@ -341,18 +340,23 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
                       f"{ckpt_path}; continue with --resume", file=sys.stderr)
                 break
     except BaseException as err:       # a crash, a NaN, a dead worker or a second Ctrl-C
-        kept = f"stopped in iteration {it + 1}; " + (f"{ckpt_path} keeps iteration {saved}" if saved
-                                                     else "no checkpoint was written")
-        if isinstance(err, RuntimeError) and len(err.args) == 1 and isinstance(err.args[0], str):
-            err.args = (f"{err.args[0]} ({kept})",)         # the one line train_command prints
-        else:
-            print(f"\n{kept}", file=sys.stderr)
+        say_where_it_stopped(err, it, ckpt_path, saved)
         raise
     finally:
         bar.close()
         logger.close()
         restore_signals()
     return agent, discs, metrics
+
+
+def say_where_it_stopped(err: BaseException, it: int, ckpt_path: Path, saved: int) -> None:
+    """Add the iteration and the last checkpoint to a one-line error, or print them."""
+    kept = f"stopped in iteration {it + 1}; " + (f"{ckpt_path} keeps iteration {saved}" if saved
+                                                 else "no checkpoint was written")
+    if isinstance(err, RuntimeError) and len(err.args) == 1 and isinstance(err.args[0], str):
+        err.args = (f"{err.args[0]} ({kept})",)         # the one line train_command prints
+    else:
+        print(f"\n{kept}", file=sys.stderr)
 
 
 def rollout(env, agent, discs, obs, cfg: TrainConfig, stats: "RolloutStats", it: int):
