@@ -34,7 +34,7 @@ show: $(STAMP)  ## print every setting `make train` would run and where each com
 	$(PY) multiamp.py show paper $(ARGS)
 
 eval: $(STAMP)  ## the skills table of runs/$(RUN)/checkpoint.pt -> runs/$(RUN)/eval.json
-	$(PY) evaluate.py eval --checkpoint runs/$(RUN)/checkpoint.pt $(ARGS)
+	$(PY) evaluate.py eval --run-name $(RUN) $(ARGS)
 
 play: $(STAMP)  ## render runs/$(RUN) through walk, duck, stand, drive, sit -> play.gif, curves, policy.pt
 	$(PY) evaluate.py play --run-name $(RUN) $(ARGS)

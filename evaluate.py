@@ -54,19 +54,32 @@ def load_run(path: Path):
     return state, state["config"]
 
 
-def policy_in_env(state, config: dict, **env_overrides):
-    """A fresh AoW environment and the checkpoint's policy in evaluation mode."""
-    env_cfg = {**config["env"], "pushes": False, **env_overrides}
-    env_cfg["num_workers"] = min(env_cfg.get("num_workers", 2), env_cfg["num_envs"])
-    env = env_aow.AowEnv(env_aow.EnvConfig(**env_cfg))
+def load_policy(path: Path):
+    """A checkpoint.pt, or a shipped policy.pt (TorchScript) with its policy.json beside.
+    -> (act: raw obs (N, O) -> mean actions (N, A), the run's settings, its iteration)"""
+    path = Path(path)
+    if path.name == "policy.pt":
+        about = path.with_name("policy.json")
+        if not path.is_file() or not about.is_file():
+            raise EvalError(f"{path}: a shipped policy needs policy.pt and policy.json")
+        module, meta = torch.jit.load(str(path)), json.loads(about.read_text())
+        return (lambda obs: module(obs.float()).detach()), meta["config"], meta["iteration"]
+    state, config = load_run(path)
     ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["ppo"].items()})
-    agent = PPO(env.num_obs, env.num_actions, env.num_envs, ppo)
+    agent = PPO(env_aow.NUM_OBS, env_aow.NUM_ACTIONS, 1, ppo)
     agent.load_state_dict(state["ppo"])
     agent.eval_mode()
-    return env, agent
+    return agent.act_inference, config, state["iteration"]
 
 
-def run_episodes(agent, env, max_steps: int):
+def env_for(config: dict, **env_overrides):
+    """A fresh AoW environment with the run's settings, pushes off, and the overrides."""
+    env_cfg = {**config["env"], "pushes": False, **env_overrides}
+    env_cfg["num_workers"] = min(env_cfg.get("num_workers", 2), env_cfg["num_envs"])
+    return env_aow.AowEnv(env_aow.EnvConfig(**env_cfg))
+
+
+def run_episodes(act, env, max_steps: int):
     """Every robot's FIRST episode under the deterministic policy; per-step state records.
 
     Returns (states: dict key -> (T, N) or (T, N, k) arrays, alive: (T, N) bool with the
@@ -76,7 +89,7 @@ def run_episodes(agent, env, max_steps: int):
     alive, fell = torch.ones(env.num_envs, dtype=torch.bool), torch.zeros(env.num_envs, dtype=torch.bool)
     records, alive_t = defaultdict(list), []
     for _ in range(max_steps):
-        obs, _, dones, extras = env.step(agent.act_inference(obs))
+        obs, _, dones, extras = env.step(act(obs))
         alive_t.append(alive.clone())
         for key, value in extras["state"].items():
             records[key].append(torch.as_tensor(value).clone())
@@ -153,20 +166,19 @@ def standup_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float):
     return stand, sit
 
 
-def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
-    """The skills table of the README, written to <run>/eval.json beside the checkpoint."""
+def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = None) -> dict:
+    """The skills table of the README, written to eval.json in out_dir (default: beside path)."""
     if episodes < 1:
         raise EvalError(f"--robots {episodes}: evaluate at least one robot per skill")
-    state, config = load_run(path)
+    act, config, iteration = load_policy(path)
     weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
-    table = {"checkpoint": str(path), "iteration": state["iteration"], "robots": episodes}
+    table = {"checkpoint": str(path), "iteration": iteration, "robots": episodes}
 
     def episodes_of(task: str, **overrides):         # every robot on `task`
         weights = tuple(float(t == task) for t in env_aow.AowEnv.TASK_NAMES)
-        env, agent = policy_in_env(state, config, num_envs=episodes, seed=seed, task_weights=weights,
-                                   **overrides)
+        env = env_for(config, num_envs=episodes, seed=seed, task_weights=weights, **overrides)
         try:
-            return (*run_episodes(agent, env, int(env.cfg.episode_s / env.dt) + 1), env.dt)
+            return (*run_episodes(act, env, int(env.cfg.episode_s / env.dt) + 1), env.dt)
         finally:
             env.close()
 
@@ -185,7 +197,9 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345) -> dict:
                 table["switch_stand_to_sit"] = {"success_rate": sit["success_rate"]}
     strict = {k: {m: None if isinstance(x, float) and not math.isfinite(x) else x for m, x in v.items()}
               if isinstance(v, dict) else v for k, v in table.items()}       # JSON has no NaN: null
-    (Path(path).parent / "eval.json").write_text(json.dumps(strict, indent=2, allow_nan=False))
+    out_dir = Path(out_dir or Path(path).parent)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "eval.json").write_text(json.dumps(strict, indent=2, allow_nan=False))
     return table
 
 
@@ -229,14 +243,14 @@ def play(path: Path, run_dir: Path) -> str:
     """Robot 0 walks, then ducks under its table; robot 1 walks, stands up, drives on two
     wheels and sits down: every selector change of the paper's showcase, as play.gif."""
     from PIL import Image
-    state, config = load_run(path)
-    env, agent = policy_in_env(state, config, num_envs=2, seed=7, task_weights=(0.0, 1.0, 1.0),
-                               walk_prefix_s=(2.0, 2.0), sit_time_s=(5.0, 5.0))
+    act, config, iteration = load_policy(path)
+    env = env_for(config, num_envs=2, seed=7, task_weights=(0.0, 1.0, 1.0), walk_prefix_s=(2.0, 2.0),
+                  sit_time_s=(5.0, 5.0))
     frames, obs = [], env.reset()
     finished = torch.zeros(env.num_envs, dtype=torch.bool)
     try:
         for step in range(int(env.cfg.episode_s / env.dt)):
-            obs, _, dones, extras = env.step(agent.act_inference(obs))
+            obs, _, dones, extras = env.step(act(obs))
             if step % 3 == 0:                                     # ~17 frames per second
                 frames.append(np.concatenate(env.render([0, 1]), axis=1))
             finished |= dones
@@ -248,30 +262,75 @@ def play(path: Path, run_dir: Path) -> str:
     gif = run_dir / "play.gif"
     images = [Image.fromarray(f) for f in frames]
     images[0].save(gif, save_all=True, append_images=images[1:], duration=60, loop=0)
-    export_actor(agent, str(run_dir / "policy.pt"))
-    curves = plot_curves(run_dir) if (run_dir / "metrics.csv").exists() else None
-    return (f"wrote {gif} ({len(frames)} frames), {run_dir / 'policy.pt'} (TorchScript)"
-            + (f", {curves}" if curves else ""))
+    wrote = [f"{gif} ({len(frames)} frames)"]
+    if path.name == "checkpoint.pt":
+        wrote.append(f"{export_policy(path, run_dir)} (TorchScript, policy.json beside it)")
+    if (run_dir / "metrics.csv").exists():
+        wrote.append(str(plot_curves(run_dir)))
+    return "wrote " + ", ".join(wrote)
+
+
+# what the exported policy reads and writes (env_aow.py's module docstring has the table)
+CONTRACT = {
+    "input": "float32 (n, 63) raw observations, in this order and scale: 0-2 base linear velocity "
+             "(base frame) x2, 3-5 base angular velocity x0.25, 6-8 gravity direction (base frame), "
+             "9-11 command vx, vy, yaw rate x(2, 2, 0.25), 12-23 leg joint positions minus the default "
+             "pose, 24-39 16 joint velocities x0.05, 40-55 the last actions, 56-59 one-hot style "
+             "selector (walk, duck, stand, sit), 60-62 duck only: goal, table front, table back minus x",
+    "output": "float32 (n, 16) mean actions, joint order LF RF LH RH x (HAA HFE KFE WHEEL): leg "
+              "targets q0 + 0.5 a (PD kp 80, kd 2, 80 Nm), wheel speeds 10 a rad/s; clip to +-10",
+    "rate_hz": 50}
+
+
+def export_policy(checkpoint: Path, out_dir: Path) -> Path:
+    """policy.pt (TorchScript: raw obs -> mean action, normaliser inside) and policy.json
+    (the run's settings, its iteration and CONTRACT) of a checkpoint, into out_dir."""
+    state, config = load_run(checkpoint)
+    ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["ppo"].items()})
+    agent = PPO(env_aow.NUM_OBS, env_aow.NUM_ACTIONS, 1, ppo)
+    agent.load_state_dict(state["ppo"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    export_actor(agent, str(out_dir / "policy.pt"))
+    (out_dir / "policy.json").write_text(json.dumps({"iteration": state["iteration"], **CONTRACT,
+                                                     "config": config}, indent=2))
+    return out_dir / "policy.pt"
+
+
+SHIPPED = ROOT / "policies" / "paper" / "policy.pt"
+
+
+def policy_of(run_dir: Path, checkpoint) -> Path:
+    """--checkpoint, else the run's checkpoint.pt; for `paper` without one, the shipped policy."""
+    if checkpoint:
+        return Path(checkpoint)
+    if not (run_dir / "checkpoint.pt").exists() and run_dir.name == "paper" and SHIPPED.exists():
+        print(f"evaluate: no {run_dir / 'checkpoint.pt'}: using the shipped {SHIPPED}", file=sys.stderr)
+        return SHIPPED
+    return run_dir / "checkpoint.pt"
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="evaluate.py", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     e = sub.add_parser("eval", help="fixed-seed episodes of every skill -> table, eval.json")
-    e.add_argument("--checkpoint", required=True)
     e.add_argument("--robots", type=int, default=32, help="robots per skill")
     p = sub.add_parser("play", help="scripted selector changes -> play.gif, curves.png, policy.pt")
-    p.add_argument("--run-name", default="paper")
-    p.add_argument("--checkpoint", default=None, help="default: runs/<run-name>/checkpoint.pt")
-    p.add_argument("--runs-dir", default=str(ROOT / "runs"))
+    for command in (e, p):
+        command.add_argument("--run-name", default="paper")
+        command.add_argument("--checkpoint", default=None, help="a checkpoint.pt or a shipped policy.pt "
+                             "(default: runs/<run-name>/checkpoint.pt; for paper without one, "
+                             "policies/paper/policy.pt)")
+        command.add_argument("--runs-dir", default=str(ROOT / "runs"))
     args = parser.parse_args(argv)
     torch.set_num_threads(1)          # the cores belong to the simulation workers
     try:
+        run_dir = Path(args.runs_dir) / args.run_name
+        path = policy_of(run_dir, args.checkpoint)
         if args.command == "eval":
-            print(format_eval(evaluate(Path(args.checkpoint), episodes=args.robots)))
+            out = None if path.name == "checkpoint.pt" else run_dir
+            print(format_eval(evaluate(path, episodes=args.robots, out_dir=out)))
         else:
-            run_dir = Path(args.runs_dir) / args.run_name
-            print(play(Path(args.checkpoint) if args.checkpoint else run_dir / "checkpoint.pt", run_dir))
+            print(play(path, run_dir))
         return 0
     except EvalError as err:
         print(f"evaluate: {err}", file=sys.stderr)

@@ -126,8 +126,12 @@ def one_run(args) -> int:
 
 
 def parse(item: str):
+    """FIELD=VALUE, VALUE in JSON (false, 1e-8, [64, 64]) or else a string (tanh)."""
     key, _, text = item.partition("=")
-    value = json.loads(text) if text[:1] in "[{0123456789-tfn" else text
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        value = text
     return key, tuple(value) if isinstance(value, list) else value
 
 

@@ -78,3 +78,15 @@ def test_a_missing_checkpoint_is_one_clear_line(command):
     assert proc.returncode == 2
     lines = [line for line in proc.stderr.splitlines() if line.startswith("evaluate:")]
     assert len(lines) == 1 and "checkpoint.pt" in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_paper_without_a_checkpoint_falls_back_to_the_shipped_policy(tmp_path, monkeypatch):
+    shipped = tmp_path / "policies" / "paper" / "policy.pt"
+    shipped.parent.mkdir(parents=True)
+    shipped.write_bytes(b"")
+    monkeypatch.setattr(evaluate, "SHIPPED", shipped)
+    assert evaluate.policy_of(tmp_path / "runs" / "paper", None) == shipped
+    (tmp_path / "runs" / "paper").mkdir(parents=True)
+    (tmp_path / "runs" / "paper" / "checkpoint.pt").write_bytes(b"")     # your own run wins
+    assert evaluate.policy_of(tmp_path / "runs" / "paper", None).name == "checkpoint.pt"
+    assert evaluate.policy_of(tmp_path / "runs" / "mine", None) == tmp_path / "runs" / "mine" / "checkpoint.pt"

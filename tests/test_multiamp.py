@@ -334,6 +334,14 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
     assert (run_dir / "curves.png").exists() and (run_dir / "policy.pt").exists()
     actor = torch.jit.load(str(run_dir / "policy.pt"))
     assert actor(torch.zeros(1, 63)).shape == (1, 16)
+    # the exported policy (what policies/ ships) gives the checkpoint's table
+    about = json.loads((run_dir / "policy.json").read_text())
+    assert about["iteration"] == 4 and about["config"]["preset"] == "smoke" and "input" in about
+    run_cli("eval", "--checkpoint", str(run_dir / "policy.pt"), "--robots", "2", "--runs-dir", runs,
+            "--run-name", "shipped", program="evaluate.py")
+    shipped = json.loads((tmp_path / "shipped" / "eval.json").read_text())
+    assert {k: v for k, v in shipped.items() if k != "checkpoint"} == \
+        {k: v for k, v in table.items() if k != "checkpoint"}
 
 
 @pytest.mark.slow
