@@ -90,3 +90,20 @@ def test_paper_without_a_checkpoint_falls_back_to_the_shipped_policy(tmp_path, m
     (tmp_path / "runs" / "paper" / "checkpoint.pt").write_bytes(b"")     # your own run wins
     assert evaluate.policy_of(tmp_path / "runs" / "paper", None).name == "checkpoint.pt"
     assert evaluate.policy_of(tmp_path / "runs" / "mine", None) == tmp_path / "runs" / "mine" / "checkpoint.pt"
+
+
+def test_the_shipped_policy_is_the_paper_preset_of_this_code():
+    """policies/paper was trained by `make train` with today's `paper` settings: a change to
+    the preset must ship a freshly trained policy with it."""
+    import json
+    import torch
+    import multiamp
+    about = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())
+    shipped = multiamp.config_from_dict(about["config"])
+    paper = multiamp.build_config("paper")[0]
+    paper.env = {**multiamp.env_defaults(), **paper.env}
+    differ = [k for k, v in multiamp.all_settings(paper).items() if k not in ("run_name", "env.num_workers")
+              and json.dumps(v) != json.dumps(multiamp.all_settings(shipped).get(k))]
+    assert not differ, f"the paper preset changed in {differ}: retrain and ship policies/paper again"
+    actor = torch.jit.load(str(ROOT / "policies" / "paper" / "policy.pt"))
+    assert actor(torch.zeros(3, 63)).shape == (3, 16) and about["iteration"] == paper.iterations
