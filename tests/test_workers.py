@@ -148,7 +148,7 @@ def test_a_stopped_worker_is_named_after_worker_timeout_s():
         start = time.monotonic()
         with pytest.raises(WorkerError, match=rf"^env_aow worker 0 \(pid {pids[0]}\) sent nothing for 2 s"):
             env.step(torch.zeros(4, 16))
-        assert 2.0 <= time.monotonic() - start < 5.0                     # 2 s, then TERM, KILL
+        assert 2.0 <= time.monotonic() - start < 5.0                     # 2 s, then SIGKILL
         assert wait_gone(pids, 2.0)                                      # both ended by the env
     finally:
         clean_up(pids)
@@ -162,7 +162,7 @@ def test_close_ends_a_stopped_worker():
     try:
         os.kill(pids[1], signal.SIGSTOP)
         start = time.monotonic()
-        env.close()                                                      # 2 s asked, 1 s TERM, KILL
+        env.close()                                                      # 2 s asked, then SIGKILL
         assert time.monotonic() - start < 5.0 and wait_gone(pids, 1.0)
     finally:
         clean_up(pids)
