@@ -40,7 +40,7 @@ class EvalError(ValueError):
     """A checkpoint or run that cannot be evaluated; one line, naming the file."""
 
 
-def load_run(path: Path):
+def load_run(path: Path, keys=("iteration", "ppo", "config")):
     """(checkpoint state, its settings as a dict) of a multiamp.py checkpoint, loaded with
     weights_only=True (no code runs from the file); an EvalError naming it otherwise."""
     if not Path(path).is_file():
@@ -48,10 +48,20 @@ def load_run(path: Path):
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:           # truncated, empty, random bytes, or not ours
-        raise EvalError(f"{path}: not a readable checkpoint ({type(err).__name__})") from None
-    if not isinstance(state, dict) or not {"iteration", "ppo", "config"} <= set(state):
-        raise EvalError(f"{path}: not a multiamp checkpoint")
+        first = (str(err).splitlines() or [""])[0][:120]
+        raise EvalError(f"{path}: not a readable checkpoint ({type(err).__name__}: {first})") from None
+    if not isinstance(state, dict) or not set(keys) <= set(state):
+        raise EvalError(f"{path}: not a multiamp checkpoint (it lacks {sorted(set(keys) - set(state or {}))})")
     return state, state["config"]
+
+
+def agent_from(state: dict, config: dict):
+    """The checkpoint's PPO agent (policy, value, observation normaliser) in evaluation mode."""
+    ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["ppo"].items()})
+    agent = PPO(env_aow.NUM_OBS, env_aow.NUM_ACTIONS, 1, ppo)
+    agent.load_state_dict(state["ppo"])
+    agent.eval_mode()
+    return agent
 
 
 def load_policy(path: Path):
@@ -65,11 +75,7 @@ def load_policy(path: Path):
         module, meta = torch.jit.load(str(path)), json.loads(about.read_text())
         return (lambda obs: module(obs.float()).detach()), meta["config"], meta["iteration"]
     state, config = load_run(path)
-    ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["ppo"].items()})
-    agent = PPO(env_aow.NUM_OBS, env_aow.NUM_ACTIONS, 1, ppo)
-    agent.load_state_dict(state["ppo"])
-    agent.eval_mode()
-    return agent.act_inference, config, state["iteration"]
+    return agent_from(state, config).act_inference, config, state["iteration"]
 
 
 def env_for(config: dict, **env_overrides):
@@ -286,11 +292,8 @@ def export_policy(checkpoint: Path, out_dir: Path) -> Path:
     """policy.pt (TorchScript: raw obs -> mean action, normaliser inside) and policy.json
     (the run's settings, its iteration and CONTRACT) of a checkpoint, into out_dir."""
     state, config = load_run(checkpoint)
-    ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["ppo"].items()})
-    agent = PPO(env_aow.NUM_OBS, env_aow.NUM_ACTIONS, 1, ppo)
-    agent.load_state_dict(state["ppo"])
     out_dir.mkdir(parents=True, exist_ok=True)
-    export_actor(agent, str(out_dir / "policy.pt"))
+    export_actor(agent_from(state, config), str(out_dir / "policy.pt"))
     (out_dir / "policy.json").write_text(json.dumps({"iteration": state["iteration"], **CONTRACT,
                                                      "config": config}, indent=2))
     return out_dir / "policy.pt"

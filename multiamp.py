@@ -539,17 +539,13 @@ def save_checkpoint(path: Path, agent, discs, cfg: TrainConfig, iteration: int, 
 
 
 def read_checkpoint(path: Path) -> dict:
-    """torch.load(weights_only=True) of a checkpoint; a ConfigError naming the file if it is not one."""
-    if not Path(path).is_file():
-        raise ConfigError(f"{path}: no checkpoint there")
+    """evaluate.load_run (weights_only=True) of a checkpoint with everything a resume needs;
+    a ConfigError naming the file if it is not one."""
+    import evaluate
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:           # truncated, empty, random bytes, or not ours
-        first = (str(err).splitlines() or [""])[0][:120]
-        raise ConfigError(f"{path}: not a readable checkpoint ({type(err).__name__}: {first})") from None
-    if not isinstance(state, dict) or not {"iteration", "ppo", "discs", "config", "rng"} <= set(state):
-        raise ConfigError(f"{path}: not a multiamp checkpoint (keys {sorted(state)[:8]})")
-    return state
+        return evaluate.load_run(path, keys=("iteration", "ppo", "discs", "config", "rng"))[0]
+    except evaluate.EvalError as err:
+        raise ConfigError(str(err)) from None
 
 
 def load_checkpoint(path: Path, agent, discs, samplers=()) -> int:
