@@ -11,7 +11,7 @@ Continuous Control Using Generalized Advantage Estimation" (GAE, Eq. 16).
 What is here, top to bottom:
   PPOConfig        settings, each default's source named (legged_gym = its PPO config
                    for ANYmal C; rsl_rl = the PPO code legged_gym runs)
-  plain functions  bootstrap_time_outs, compute_gae, surrogate_loss, value_loss,
+  plain functions  bootstrap_time_outs, compute_gae, normalize_advantages, surrogate_loss, value_loss,
                    gaussian_kl, adaptive_lr -- the math, callable alone by tests
   ObsNormalizer    running mean / std of raw observations (buffers, saved with the model)
   ActorCritic      two ELU MLPs and a state-independent log std
@@ -21,7 +21,7 @@ What is here, top to bottom:
 
 Choices worth knowing:
   - Advantages are normalised once per roll-out (over all T x N samples), as the rsl_rl
-    version legged_gym pins does, not per mini-batch.
+    version legged_gym pins does; advantage_norm="minibatch" does it per mini-batch.
   - Observations are stored already normalised, with the statistics act() used, so at the
     first mini-batch the probability ratio is exactly 1.
   - The learning rate adapts before every mini-batch step (rsl_rl), from the KL between
@@ -105,6 +105,11 @@ class PPOConfig:
     clip_value_loss: bool = True
     """True: the clipped value loss of rsl_rl (value moves at most clip_param a step from the
     roll-out's V); False: the plain squared error (stable-baselines3's default)."""
+    advantage_norm: str = "rollout"
+    """advantages scaled to mean 0, std 1 over the whole roll-out ("rollout", rsl_rl 1.0.2) or
+    over each mini-batch ("minibatch", stable-baselines3, CleanRL)."""
+    adam_eps: float = 1e-8
+    """Adam's epsilon (PyTorch's default, rsl_rl; stable-baselines3: 1e-5)."""
     seed: int = 0
     """seeds network initialisation and PPO's own generator (convention here)."""
 
@@ -116,6 +121,8 @@ def check_ppo_config(cfg: PPOConfig) -> None:
     rules += [(name, lambda v: v > 0, "> 0") for name in ("learning_rate", "desired_kl", "lr_factor",
               "lr_min", "lr_max", "clip_param", "max_grad_norm", "init_std")]
     rules += [(name, lambda v: v >= 0, ">= 0") for name in ("value_coef", "entropy_coef", "obs_norm_eps")]
+    rules += [("adam_eps", lambda v: v > 0, "> 0"),
+              ("advantage_norm", lambda v: v in ("rollout", "minibatch"), "'rollout' or 'minibatch'")]
     rules += [("gamma", lambda v: 0 < v <= 1, "in (0, 1]"), ("lam", lambda v: 0 <= v <= 1, "in [0, 1]"),
               ("schedule", lambda v: v in ("adaptive", "fixed"), "'adaptive' or 'fixed'"),
               ("activation", lambda v: v in ACTIVATIONS, f"one of {sorted(ACTIVATIONS)}"),
@@ -164,6 +171,11 @@ def compute_gae(rewards, values, dones, last_values, gamma: float, lam: float):
         next_value = values[t]
     # R_t = A_t + V(s_t), the target of the value function
     return advantages, advantages + values
+
+
+def normalize_advantages(advantages):
+    """A_hat = (A - mean(A)) / (std(A) + 1e-8), over all the samples given."""
+    return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
 
 
 def surrogate_loss(log_prob, old_log_prob, advantages, clip_param: float):
@@ -343,7 +355,8 @@ class PPO:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(cfg.seed)
         self.learning_rate = cfg.learning_rate
-        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=cfg.learning_rate)
+        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=cfg.learning_rate,
+                                          eps=cfg.adam_eps)
         self.storage = RolloutStorage(cfg.num_steps, num_envs, num_obs, num_actions, self.device)
         self.training = True
 
@@ -408,8 +421,7 @@ class PPO:
         last_values = self.actor_critic.value(self._normalize(last_obs))  # (N,)
         adv, s.returns = compute_gae(s.rewards, s.values, s.dones, last_values,
                                      self.cfg.gamma, self.cfg.lam)
-        # per roll-out: A_hat = (A - mean(A)) / (std(A) + 1e-8)
-        s.advantages = (adv - adv.mean()) / (adv.std() + 1e-8)
+        s.advantages = normalize_advantages(adv) if self.cfg.advantage_norm == "rollout" else adv
         s.finished = True
 
     # --- update ------------------------------------------------------------------------
@@ -445,7 +457,8 @@ class PPO:
                                                      cfg.lr_factor, cfg.lr_min, cfg.lr_max)
                     for group in self.optimizer.param_groups:
                         group["lr"] = self.learning_rate
-                l_surr = surrogate_loss(log_prob, old_lp[idx], adv[idx], cfg.clip_param)
+                adv_mb = normalize_advantages(adv[idx]) if cfg.advantage_norm == "minibatch" else adv[idx]
+                l_surr = surrogate_loss(log_prob, old_lp[idx], adv_mb, cfg.clip_param)
                 l_value = value_loss(values, old_v[idx], ret[idx], cfg.clip_param, cfg.clip_value_loss)
                 # PPO Eq. 9, as a loss: L = -L^CLIP + c_1 L^V - c_2 H[pi]
                 loss = l_surr + cfg.value_coef * l_value - cfg.entropy_coef * entropy

@@ -14,9 +14,9 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ppo import (  # noqa: E402
-    PPO, Act, ObsNormalizer, PPOConfig, adaptive_lr, bootstrap_time_outs,
+    PPO, Act, ObsNormalizer, PPOConfig, adaptive_lr, bootstrap_time_outs, check_ppo_config,
     compute_gae, export_actor, gaussian_entropy, gaussian_kl, gaussian_log_prob,
-    surrogate_loss, value_loss,
+    normalize_advantages, surrogate_loss, value_loss,
 )
 
 torch.set_num_threads(1)
@@ -219,6 +219,39 @@ def test_value_loss_by_hand():
     v.grad = None
     value_loss(v, torch.zeros(1), torch.full((1,), 100.0), 0.2, clipped=False).backward()
     assert v.grad.item() == pytest.approx(-190.0)
+
+
+def test_advantage_normalisation_per_roll_out_or_per_mini_batch():
+    # [1, 2, 3]: mean 2, unbiased std sqrt(((1-2)^2 + 0 + (3-2)^2) / 2) = 1 -> [-1, 0, 1]
+    torch.testing.assert_close(normalize_advantages(torch.tensor([1.0, 2.0, 3.0])),
+                               torch.tensor([-1.0, 0.0, 1.0]), atol=1e-6, rtol=0)
+    env = PointMass(16, seed=5)
+    for mode in ("rollout", "minibatch"):
+        ppo = PPO(6, 2, 16, small_cfg(num_steps=8, advantage_norm=mode))
+        obs = env.obs()
+        for _ in range(8):
+            act = ppo.act(obs)
+            next_obs, reward, done, time_out = env.step(act.actions)
+            ppo.store(obs, act, reward, done, time_out)
+            obs = next_obs
+        ppo.finish_rollout(obs)
+        s = ppo.storage
+        raw, _ = compute_gae(s.rewards, s.values, s.dones, ppo.actor_critic.value(ppo._normalize(obs)).detach(),
+                             0.99, 0.95)
+        # per roll-out the stored advantages are already scaled; per mini-batch update() scales
+        # each mini-batch, so the stored ones are GAE's own
+        expected = normalize_advantages(raw) if mode == "rollout" else raw
+        torch.testing.assert_close(s.advantages, expected)
+        assert math.isfinite(ppo.update()["losses/surrogate"])
+    with pytest.raises(ValueError, match="advantage_norm='batch'"):
+        check_ppo_config(small_cfg(advantage_norm="batch"))
+
+
+def test_adam_eps_reaches_the_optimiser():
+    assert PPO(6, 2, 4, small_cfg()).optimizer.param_groups[0]["eps"] == 1e-8      # PyTorch's, rsl_rl
+    assert PPO(6, 2, 4, small_cfg(adam_eps=1e-5)).optimizer.param_groups[0]["eps"] == 1e-5
+    with pytest.raises(ValueError, match="adam_eps=0"):
+        check_ppo_config(small_cfg(adam_eps=0))
 
 
 def test_orthogonal_init_gains_on_the_built_network():
