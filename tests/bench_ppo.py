@@ -135,6 +135,11 @@ def parse(item: str):
     return key, tuple(value) if isinstance(value, list) else value
 
 
+def label_of(result: dict) -> str:
+    """The table's name of a result file's variant: sb3, ppo or ppo:<its --set items>."""
+    return result["algo"] if result["algo"] == "sb3" or not result["set"] else "ppo:" + ",".join(result["set"])
+
+
 def last_return(result: dict) -> float:
     """Mean return of the episodes that ended in the last LAST steps of the run."""
     tail = [r for step, r in result["episodes"] if step > result["steps"] - LAST]
@@ -180,11 +185,17 @@ def main() -> int:
     parser.add_argument("--tag", default=None, help="name of this ppo.py variant in the files and the table")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=str(ROOT / "results" / "bench_ppo"))
+    parser.add_argument("--report", action="store_true", help="only the table and curves of the result "
+                        "files already in --out (runs nothing)")
     parser.add_argument("--result", default=None, help=argparse.SUPPRESS)      # child process only
     args = parser.parse_args()
     if args.result:
         return one_run(args)
     out = Path(args.out)
+    if args.report:
+        results = [{**r, "label": label_of(r)} for r in map(json.loads, map(Path.read_text, sorted(out.glob("*.json"))))]
+        print(report(results, out) if results else f"no result files in {out}")
+        return 0
     out.mkdir(parents=True, exist_ok=True)
     jobs = []
     for task in args.tasks:
