@@ -10,7 +10,7 @@ RUN    ?= paper
 ARGS   ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help test test-fast train show eval play bench bench-ppo data clean
+.PHONY: help test test-fast train show eval play bench bench-ppo teachers data clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F ':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -49,7 +49,12 @@ $(VENV)/.bench-installed: tests/requirements-bench.txt $(STAMP)
 bench-ppo: $(VENV)/.bench-installed  ## ppo.py copied alone vs stable-baselines3: HalfCheetah-v5, Ant-v5, 3 seeds, 1M steps
 	$(PY) tests/bench_ppo.py $(ARGS)
 
-data: $(STAMP)  ## regenerate the motion clips in data/ from scratch
+teachers: $(STAMP)  ## train the walk and stand-up teachers (runs/) and ship them to data/policies/
+	$(PY) multiamp.py train --preset walk_teacher --run-name walk_teacher $(ARGS)
+	$(PY) multiamp.py train --preset standup_teacher --run-name standup_teacher $(ARGS)
+	$(PY) data/generate.py ship
+
+data: $(STAMP)  ## regenerate the motion clips in data/ from the teachers in data/policies/
 	$(PY) data/generate.py $(ARGS)
 
 clean:  ## remove the virtual environment and caches (keeps runs/)

@@ -761,7 +761,8 @@ class World:
         phase = np.where(tasks == TASK_STANDUP, np.where(tr.ep_step >= self.sit_step, PHASE_SIT, stood),
                          PHASE_BEFORE_STAND)
         return {"base_height": self.height, "alpha": self.alpha, "standing": self.standing,
-                "front_contact": self.front_c, "table_contact": self.table_c, "goal_dx": goal_dx,
+                "front_contact": self.front_c, "leg_contact": self.leg_c, "table_contact": self.table_c,
+                "goal_dx": goal_dx,
                 "knee_torque": self.tau[:, KFE], "base_vz": self.lin_w[:, 2], "command": cmd,
                 "lin_vel_error": np.linalg.norm(cmd[:, :2] - lin_b[:, :2], axis=1) * (tasks == TASK_WALK),
                 "ang_vel_error": np.abs(cmd[:, 2] - self.ang_b[:, 2]) * (tasks == TASK_WALK),

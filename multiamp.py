@@ -123,6 +123,20 @@ PRESETS = {
             ("ppo.num_minibatches", 2), ("ppo.actor_hidden", (32, 32)), ("ppo.critic_hidden", (32, 32)),
             ("disc.hidden", (32, 32)), ("disc.batch_size", 32), ("disc.n_updates", 1),
             ("env.num_workers", 1))}},
+    # the teachers whose recordings become motion data (Sec. III: walking "recorded from
+    # another RL policy"; Sec. III-B: the stand-up of "traditional RL training with a task
+    # reward formulation"): one task, every style data-free, task reward only (Table I)
+    "walk_teacher": {"base": "all", "about": "the walk task alone, data-free: records data/walk_*.json",
+                     "set": {"task_weights": ((1.0, 0.0, 0.0), "walking only"),
+                             "clips": ({}, "data-free: the task reward alone (Table I)"),
+                             "standup_rsi": (0.0, "no stand-up robots"),
+                             "iterations": (600, "D21: tracks vx and yaw by then")}},
+    "standup_teacher": {"base": "all", "about": "the stand-up task alone, data-free: records data/standup.json",
+                        "set": {"task_weights": ((0.0, 0.0, 1.0), "the stand-up only"),
+                                "clips": ({}, "data-free: the task reward alone (Sec. III-B)"),
+                                "standup_rsi": (0.0, "no start from any clip"),
+                                "env.walk_prefix_s": ((0.0, 0.0), "no walking first"),
+                                "iterations": (800, "D21: stands up by then")}},
     # the other five configurations of Sec. III; styles of absent tasks have no data
     "standup_only": {"base": "all", "about": "Sec. III: the stand-up alone", "set": {
         "task_weights": ((0.0, 0.0, 1.0), "Sec. III"), "clips": ({"sit": SIT_CLIPS}, "its styles"),

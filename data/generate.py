@@ -4,23 +4,28 @@ Paper: Vollenweider et al., "Advanced Skills through Multiple Adversarial Motion
 Reinforcement Learning" (arXiv:2203.14912). Sec. III names one source per prior; each one
 is followed here with what this project has, so the clips fit the robot that learns from them:
   - walk (Sec. III: "another RL controller"): a hand-written wheeled driving controller,
-    replayed in env_aow.py and recorded at 50 Hz, one file per commanded velocity;
+    replayed in env_aow.py and recorded at 50 Hz, one file per commanded velocity; with
+    --from-teachers the walk teacher instead (preset walk_teacher: the walk task alone, no
+    style data), at a grid of commands that includes turning, clips off their command left out;
   - duck (Sec. III: "trajectory optimisation, tracked by MPC"): knots of the base height and
     the wheel placements optimised on a kinematic leg model (numpy, finite-difference
     gradients, Adam), then tracked in env_aow.py by joint PD + static gravity feed-forward +
     wheel feedback, and recorded;
   - stand-up / sit-down (Sec. III-B: the reversed stand-up recording of a data-free policy):
-    until such a policy exists, a kinematic stand-up (pitch about the hind wheels, joints
-    interpolated, velocities by finite differences) stands in; `standup --from-policy CKPT`
-    re-records it from a trained policy. sitdown = motion_data.reverse(standup).
+    by default a kinematic stand-up (pitch about the hind wheels, joints interpolated,
+    velocities by finite differences) stands in; --from-teachers records the stand-up teacher
+    (preset standup_teacher: data-free, no reference-state init) from rest until it has stood,
+    refused if it falls or kneels. sitdown = motion_data.reverse(standup).
+The teachers live in data/policies/<name>/ (TorchScript actor, policy.json): `make teachers`
+trains them and `generate.py ship` copies them there from runs/.
 Each clip also gets a strip of five frames rendered headless (data/strips/).
 
-Shell: python data/generate.py [all|walk|duck|standup|strips] [--from-policy CKPT]
+Shell: python data/generate.py [all|walk|duck|standup|strips|ship] [--from-teachers]
 
 Left out: an MPC (the tracking law is a fixed-gain controller), stepping gaits (turning is
 discussed in data/README.md), uneven ground (the env's ground is a plane).
 Imports: numpy, pybullet, matplotlib (PNG writing), the standard library and the project's
-motion_data and env_aow (which bring torch); --from-policy adds multiamp and ppo.
+motion_data and env_aow (which bring torch); the teachers add evaluate.
 
 Dimensions: F frames, C = 57 frame columns, J = 16 joints, L = 12 leg joints, n robots,
 K optimisation knots, M dense time samples of the optimisation.
@@ -29,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import sys
 import time
 import xml.etree.ElementTree as ET
@@ -44,6 +50,7 @@ import env_aow  # noqa: E402
 from env_aow import Q0, WHEEL_RADIUS, duck_table, rot_matrix  # noqa: E402  (q0, r: the env's own)
 
 DATA, STRIPS, URDF = ROOT / "data", ROOT / "data" / "strips", ROOT / "robot" / "aow.urdf"
+TEACHERS = DATA / "policies"                 # walk_teacher/, standup_teacher/: policy.pt, policy.json
 LEGS = md.LEGS
 TRUNK_HALF = np.array([0.265, 0.135, 0.12])   # robot/aow.urdf, base box 0.53 x 0.27 x 0.24 / 2
 
@@ -62,6 +69,15 @@ class GenSettings:
     to decay (chosen; the recorded sway is +-0.014 to +-0.040 m/s, measured here)."""
     walk_record_s: float = 4.0
     """s recorded per walk clip (chosen: a few seconds each)."""
+    teacher_walk_commands: tuple = tuple((vx, yaw) for vx in (-0.8, -0.4, 0.0, 0.4, 0.8, 1.0)
+                                         for yaw in (-0.8, -0.4, 0.0, 0.4, 0.8))
+    """(vx m/s, yaw rad/s) recorded from the walk teacher (--from-teachers): forward, backward
+    and standing still crossed with turning both ways, inside the env's command ranges (chosen)."""
+    walk_tol_vx: float = 0.1
+    """m/s, largest |mean base vx - command| of a kept teacher clip (chosen: half the walk
+    target's 0.2)."""
+    walk_tol_yaw: float = 0.1
+    """rad/s, largest |mean yaw rate - command| of a kept teacher clip (chosen, as walk_tol_vx)."""
     accel: float = 1.0
     """m/s^2 ramp of the commanded speed: a step makes the trunk pitch (measured here: a
     step to 0.8 m/s, legs held by the integral alone, ended in a fall within 1 s)."""
@@ -97,6 +113,8 @@ class GenSettings:
     """s from four wheels to vertical (chosen; the paper's stand-ups take 1-2 s)."""
     standup_hold_s: float = 0.4
     """s held still before and after the stand-up (chosen)."""
+    standup_max_s: float = 10.0
+    """s the stand-up teacher is given to stand (chosen)."""
     stand_reach: float = 0.55
     """m hip-to-wheel distance of the hind legs standing (max 0.634 straight; chosen)."""
 
@@ -261,6 +279,48 @@ def step_env(env, a):
 
 
 # =========================================================================================
+# The teachers: trained policies (data/policies/<name>/policy.pt) driven deterministically
+# =========================================================================================
+class RecordError(RuntimeError):
+    """A teacher that is missing, falls, kneels or cannot do what a clip asks."""
+
+
+def load_teacher(name: str):
+    """(act: raw obs -> mean action, the teacher run's settings) of data/policies/<name>/."""
+    import evaluate
+    path = TEACHERS / name / "policy.pt"
+    if not path.is_file():
+        raise RecordError(f"{path}: no such teacher; `make teachers` trains and ships it")
+    act, config, _ = evaluate.load_policy(path)
+    return act, config
+
+
+def teacher_env(config: dict, task: int, **overrides):
+    """One robot of `task` in-process, with the teacher's own settings and nothing random:
+    no reset noise, pushes or randomised dynamics, one seed."""
+    import evaluate
+    weights = tuple(float(i == task) for i in range(env_aow.NUM_TASKS))
+    return evaluate.env_for(config, num_envs=1, num_workers=0, seed=0, task_weights=weights,
+                            reset_joint_noise=0.0, reset_vel_noise=0.0, randomize_friction=False,
+                            randomize_payload=False, timed_pushes=False, **overrides)
+
+
+def drive(act, env, steps: int, keep_from: int = 0):
+    """steps policy steps; -> frames of the states from keep_from on (F, C), per-step state
+    records (dict of (steps,) arrays), the step at which the robot fell (None: it did not)."""
+    obs, frames, records = env.reset(), [], {}
+    for k in range(steps):
+        if k >= keep_from:
+            frames.append(env.frames()[0])
+        obs, _, dones, extras = env.step(act(obs))
+        for key in ("standing", "leg_contact"):
+            records.setdefault(key, []).append(bool(extras["state"][key][0]))
+        if bool(dones[0]) and not bool(extras["time_outs"][0]):
+            return np.array(frames), records, k
+    return np.array(frames), records, None
+
+
+# =========================================================================================
 # Walk: the driving controller at each commanded velocity, recorded after the transient
 # =========================================================================================
 def walk_name(vx: float, yaw: float) -> str:
@@ -291,17 +351,50 @@ def record_walk(s: GenSettings = S) -> list:
     return [(md.Clip(walk_name(*c), frames[i], s.dt, "Clamp"), tuple(c)) for i, c in enumerate(cmds)]
 
 
-def make_walk(s: GenSettings = S) -> list:
-    """Record and write data/walk_*.json (earlier walk files are removed first)."""
+def record_walk_teacher(act, config, s: GenSettings = S):
+    """One recording per (vx, yaw) of s.teacher_walk_commands after s.walk_settle_s of driving.
+    -> kept [(Clip, (vx, yaw))], left out [((vx, yaw), why)]"""
+    settle, record = int(round(s.walk_settle_s / s.dt)), int(round(s.walk_record_s / s.dt))
+    kept, left_out = [], []
+    for vx, yaw in s.teacher_walk_commands:
+        env = teacher_env(config, env_aow.TASK_WALK, cmd_vx=(vx, vx), cmd_vy=(0.0, 0.0), cmd_yaw=(yaw, yaw),
+                          episode_s=s.walk_settle_s + s.walk_record_s + 1.0)
+        try:
+            frames, _, fell = drive(act, env, settle + record, keep_from=settle)
+        finally:
+            env.close()
+        if fell is not None:
+            left_out.append(((vx, yaw), f"fell at {fell * s.dt:.2f} s"))
+            continue
+        got = (frames[:, 23].mean(), frames[:, 28].mean())             # base vx, yaw rate (base frame)
+        if abs(got[0] - vx) > s.walk_tol_vx or abs(got[1] - yaw) > s.walk_tol_yaw:
+            left_out.append(((vx, yaw), f"drove vx {got[0]:+.2f} m/s, yaw {got[1]:+.2f} rad/s"))
+            continue
+        kept.append((md.Clip(walk_name(vx, yaw), frames, s.dt, "Clamp"), (vx, yaw)))
+    return kept, left_out
+
+
+def make_walk(s: GenSettings = S, from_teacher: bool = False) -> list:
+    """Record and write data/walk_*.json (earlier walk files are removed first): the driving
+    controller, or the walk teacher of data/policies/ (clips off their command left out)."""
+    if from_teacher:
+        recorded, left_out = record_walk_teacher(*load_teacher("walk_teacher"), s)
+        if not recorded:
+            raise RecordError(f"walk: no command was followed within +-{s.walk_tol_vx} m/s, "
+                              f"+-{s.walk_tol_yaw} rad/s: {left_out}")
+    else:
+        recorded, left_out = record_walk(s), []
     for old in DATA.glob("walk_*.json"):
         old.unlink()
     paths = []
-    for clip, (vx, yaw) in record_walk(s):
+    for clip, (vx, yaw) in recorded:
         paths.append(md.save_clip(clip, DATA / clip.name))
         f = clip.frames
         print(f"walk  vx {vx:+.1f} yaw {yaw:+.1f}: {clip.num_frames} frames, base vx "
               f"{f[:, 23].mean():+.3f} +- {f[:, 23].std():.3f} m/s, yaw rate {f[:, 28].mean():+.3f} rad/s, "
               f"height {f[:, 2].mean():.3f} m")
+    for (vx, yaw), why in left_out:
+        print(f"walk  vx {vx:+.1f} yaw {yaw:+.1f}: left out, {why}")
     return paths
 
 
@@ -520,45 +613,42 @@ def kinematic_standup(s: GenSettings = S) -> md.Clip:
     return md.Clip("standup.json", frames_from_poses(pos, quat_pitch(theta), q, s.dt), s.dt, "Clamp")
 
 
-def policy_standup(ckpt: str, s: GenSettings = S) -> md.Clip:
-    """Record the stand-up of a trained policy (the paper's route, Sec. III-B): run the
-    stand-up task deterministically, keep frames from 0.5 s (after the reset's drop) until the
-    robot has stood for standup_hold_s."""
-    import multiamp
-    from ppo import PPO
-    state, cfg = multiamp.load_agent(Path(ckpt))
-    env_cfg = env_aow.EnvConfig(**{**cfg.env, "num_envs": 1, "num_workers": 0, "task_weights": (0.0, 0.0, 1.0),
-                                   "episode_s": 20.0, "sit_time_s": (15.0, 15.0), "pushes": False,
-                                   "timed_pushes": False, "walk_prefix_s": (0.0, 0.0)})
-    env = env_aow.AowEnv(env_cfg)
-    agent = PPO(env.num_obs, env.num_actions, env.num_envs, cfg.ppo)
-    agent.load_state_dict(state["ppo"])
-    agent.eval_mode()
-    obs, frames, stood = env.reset(), [], 0
-    for k in range(int(15.0 / s.dt)):
-        if k >= int(0.5 / s.dt):
-            frames.append(env.frames()[0])
-        obs, _, dones, extras = env.step(agent.act_inference(obs))
-        if dones[0]:
-            raise RuntimeError(f"{ckpt}: the robot fell at step {k} before standing")
-        stood = stood + 1 if bool(extras["state"]["standing"][0]) else 0
-        if stood * s.dt >= s.standup_hold_s and frames:
-            env.close()
-            return md.Clip("standup.json", np.array(frames), s.dt, "Clamp")
-    env.close()
-    raise RuntimeError(f"{ckpt}: the policy did not stand within 15 s")
+def record_standup(act, config, s: GenSettings = S) -> md.Clip:
+    """From rest on four wheels until the robot has stood on its hind wheels for
+    s.standup_hold_s, one recording; RecordError if it falls, kneels (a thigh or shank on
+    the ground) or does not stand within s.standup_max_s."""
+    steps = int(round(s.standup_max_s / s.dt))
+    env = teacher_env(config, env_aow.TASK_STANDUP, walk_prefix_s=(0.0, 0.0), nav_vx=(0.0, 0.0),
+                      nav_yaw=(0.0, 0.0), sit_time_s=(s.standup_max_s + 1.0,) * 2,
+                      episode_s=s.standup_max_s + 2.0 + env_aow.EnvConfig().sit_buffer_s)
+    try:
+        frames, rec, fell = drive(act, env, steps)
+    finally:
+        env.close()
+    if fell is not None:
+        raise RecordError(f"stand-up teacher: the robot fell at {fell * s.dt:.2f} s")
+    standing, hold = np.array(rec["standing"]), int(round(s.standup_hold_s / s.dt))
+    # the first step that ends `hold` standing steps in a row
+    runs = np.convolve(standing, np.ones(hold), "valid") >= hold
+    if not runs.any():
+        raise RecordError(f"stand-up teacher: did not stand for {s.standup_hold_s} s within {s.standup_max_s} s")
+    end = int(np.argmax(runs)) + hold                     # frames[k] is the state before step k
+    if any(rec["leg_contact"][:end]):
+        raise RecordError(f"stand-up teacher: a thigh or shank touched the ground at "
+                          f"{rec['leg_contact'].index(True) * s.dt:.2f} s (kneeling)")
+    return md.Clip("standup.json", frames[:end + 1], s.dt, "Clamp")
 
 
-def make_standup(ckpt: str | None = None, s: GenSettings = S):
+def make_standup(s: GenSettings = S, from_teacher: bool = False):
     """data/standup.json and data/sitdown.json = motion_data.reverse(standup)."""
-    clip = kinematic_standup(s) if ckpt is None else policy_standup(ckpt, s)
+    clip = record_standup(*load_teacher("standup_teacher"), s) if from_teacher else kinematic_standup(s)
     md.save_clip(clip, DATA / "standup.json")
     sit = md.reverse(md.load_clip(DATA / "standup.json"))
     sit.name = "sitdown.json"
     md.save_clip(sit, DATA / "sitdown.json")
     f = clip.frames
     w = f[:, 2:3] + np.einsum("fij,fkj->fki", rot_matrix(f[:, 3:7]), f[:, 45:57].reshape(-1, 4, 3))[..., 2]
-    print(f"standup ({'kinematic stand-in' if ckpt is None else ckpt}): {clip.num_frames} frames, "
+    print(f"standup ({'the stand-up teacher' if from_teacher else 'kinematic stand-in'}): {clip.num_frames} frames, "
           f"base height {f[0, 2]:.3f} -> {f[-1, 2]:.3f} m, lowest front wheel centre {w[:, :2].min():.3f} m; "
           f"sitdown = its reversal")
 
@@ -617,20 +707,42 @@ def make_strips():
 # =========================================================================================
 # Shell
 # =========================================================================================
+def ship_teachers(runs: Path = ROOT / "runs"):
+    """runs/<teacher>/checkpoint.pt -> data/policies/<teacher>/: policy.pt, policy.json, eval.json."""
+    import evaluate
+    for name in ("walk_teacher", "standup_teacher"):
+        checkpoint = runs / name / "checkpoint.pt"
+        if not checkpoint.is_file():
+            raise RecordError(f"{checkpoint}: train it first (`make teachers`)")
+        out = evaluate.export_policy(checkpoint, TEACHERS / name).parent
+        if (runs / name / "eval.json").is_file():
+            shutil.copy(runs / name / "eval.json", out / "eval.json")
+        print(f"teacher {name}: {out.relative_to(ROOT)}")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="data/generate.py", description=__doc__.split("\n")[0])
-    parser.add_argument("what", nargs="?", default="all", choices=("all", "walk", "duck", "standup", "strips"))
-    parser.add_argument("--from-policy", metavar="CKPT", help="standup: record a trained policy")
+    parser.add_argument("what", nargs="?", default="all",
+                        choices=("all", "walk", "duck", "standup", "strips", "ship"),
+                        help="ship: copy the trained teachers of runs/ into data/policies/")
+    parser.add_argument("--from-teachers", action="store_true",
+                        help="walk and standup: record the teachers of data/policies/ (`make teachers`)")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
-    if args.what in ("all", "walk"):
-        make_walk()
-    if args.what in ("all", "duck"):
-        make_duck()
-    if args.what in ("all", "standup"):
-        make_standup(args.from_policy)
-    if args.what in ("all", "strips"):
-        make_strips()
+    try:
+        if args.what == "ship":
+            ship_teachers()
+        if args.what in ("all", "walk"):
+            make_walk(from_teacher=args.from_teachers)
+        if args.what in ("all", "duck"):
+            make_duck()
+        if args.what in ("all", "standup"):
+            make_standup(from_teacher=args.from_teachers)
+        if args.what in ("all", "strips"):
+            make_strips()
+    except RecordError as err:
+        print(f"generate: {err}", file=sys.stderr)
+        return 2
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
 

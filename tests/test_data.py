@@ -341,3 +341,38 @@ def test_walk_recording_regenerates_the_start_of_the_committed_files():
     for c, (vx, yaw) in gen.record_walk(s):
         committed = md.load_clip(DATA / gen.walk_name(vx, yaw)).frames
         assert np.abs(c.frames - committed[:c.num_frames]).max() < 0.02, c.name
+
+
+# ---------------------------------------------------------------------------------------
+# The teacher recorder (--from-teachers): refuses what it must refuse
+# ---------------------------------------------------------------------------------------
+def untrained_teacher(preset: str):
+    """A freshly initialised actor with the settings a run of `preset` records: it can
+    neither stand nor drive. -> (act, config)"""
+    from dataclasses import asdict
+    import torch
+    import multiamp
+    from ppo import PPO
+    cfg = multiamp.build_config(preset)[0]
+    cfg.env = {**multiamp.env_defaults(), **cfg.env}          # as a run's config.json holds it
+    agent = PPO(gen.env_aow.NUM_OBS, gen.env_aow.NUM_ACTIONS, 1, cfg.ppo)
+    agent.eval_mode()
+    return (lambda obs: agent.act_inference(torch.as_tensor(obs))), asdict(cfg)
+
+
+def test_teacher_recorder_refuses_an_untrained_policy():
+    act, config = untrained_teacher("standup_teacher")
+    with pytest.raises(gen.RecordError, match="stand-up teacher: (the robot fell|did not stand|a thigh)"):
+        gen.record_standup(act, config, gen.GenSettings(standup_max_s=3.0))
+    act, config = untrained_teacher("walk_teacher")
+    kept, left_out = gen.record_walk_teacher(act, config, gen.GenSettings(
+        teacher_walk_commands=((0.8, 0.4),), walk_settle_s=1.0, walk_record_s=1.0))
+    assert kept == [] and left_out[0][0] == (0.8, 0.4)
+    assert left_out[0][1].startswith(("fell at", "drove vx"))
+
+
+def test_a_missing_teacher_or_run_is_named(tmp_path):
+    with pytest.raises(gen.RecordError, match="no_such_teacher/policy.pt: no such teacher; `make teachers`"):
+        gen.load_teacher("no_such_teacher")
+    with pytest.raises(gen.RecordError, match="walk_teacher/checkpoint.pt: train it first"):
+        gen.ship_teachers(tmp_path)
