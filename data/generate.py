@@ -115,6 +115,9 @@ class GenSettings:
     """s held still before and after the stand-up (chosen)."""
     standup_max_s: float = 10.0
     """s the stand-up teacher is given to stand (chosen)."""
+    leg_vel_limit: float = 7.5
+    """rad/s, velocity limit of the leg joints in robot/aow.urdf: a teacher recording faster
+    than that is refused (the simulator does not enforce it)."""
     stand_reach: float = 0.55
     """m hip-to-wheel distance of the hind legs standing (max 0.634 straight; chosen)."""
 
@@ -351,6 +354,15 @@ def record_walk(s: GenSettings = S) -> list:
     return [(md.Clip(walk_name(*c), frames[i], s.dt, "Clamp"), tuple(c)) for i, c in enumerate(cmds)]
 
 
+def too_fast(frames: np.ndarray, s: GenSettings = S):
+    """The first leg joint above s.leg_vel_limit: (frame, joint name, rad/s), or None."""
+    qd = np.abs(frames[:, md.FRAME_SLICES["joint_vel"]][:, md.LEG_JOINTS])          # (F, L)
+    if qd.max() <= s.leg_vel_limit:
+        return None
+    k, j = np.argwhere(qd > s.leg_vel_limit)[0]
+    return int(k), md.JOINT_NAMES[md.LEG_JOINTS[j]], float(qd[k, j])
+
+
 def record_walk_teacher(act, config, s: GenSettings = S):
     """One recording per (vx, yaw) of s.teacher_walk_commands after s.walk_settle_s of driving.
     -> kept [(Clip, (vx, yaw))], left out [((vx, yaw), why)]"""
@@ -369,6 +381,9 @@ def record_walk_teacher(act, config, s: GenSettings = S):
         got = (frames[:, 23].mean(), frames[:, 28].mean())             # base vx, yaw rate (base frame)
         if abs(got[0] - vx) > s.walk_tol_vx or abs(got[1] - yaw) > s.walk_tol_yaw:
             left_out.append(((vx, yaw), f"drove vx {got[0]:+.2f} m/s, yaw {got[1]:+.2f} rad/s"))
+            continue
+        if fast := too_fast(frames, s):
+            left_out.append(((vx, yaw), f"{fast[1]} at {fast[2]:.1f} rad/s > {s.leg_vel_limit}"))
             continue
         kept.append((md.Clip(walk_name(vx, yaw), frames, s.dt, "Clamp"), (vx, yaw)))
     return kept, left_out
@@ -636,6 +651,9 @@ def record_standup(act, config, s: GenSettings = S) -> md.Clip:
     if any(rec["leg_contact"][:end]):
         raise RecordError(f"stand-up teacher: a thigh or shank touched the ground at "
                           f"{rec['leg_contact'].index(True) * s.dt:.2f} s (kneeling)")
+    if fast := too_fast(frames[:end + 1], s):
+        raise RecordError(f"stand-up teacher: {fast[1]} at {fast[2]:.1f} rad/s at {fast[0] * s.dt:.2f} s, "
+                          f"above the URDF's {s.leg_vel_limit} rad/s")
     return md.Clip("standup.json", frames[:end + 1], s.dt, "Clamp")
 
 

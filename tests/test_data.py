@@ -376,3 +376,13 @@ def test_a_missing_teacher_or_run_is_named(tmp_path):
         gen.load_teacher("no_such_teacher")
     with pytest.raises(gen.RecordError, match="walk_teacher/checkpoint.pt: train it first"):
         gen.ship_teachers(tmp_path)
+
+
+def test_too_fast_names_the_first_leg_joint_over_the_urdf_limit():
+    f = np.zeros((3, md.FRAME_DIM))
+    assert gen.too_fast(f) is None
+    f[2, 29 + 15] = 50.0                  # joint 15 = RH_WHEEL: wheels may spin fast
+    f[1, 29 + 6] = -7.6                   # joint 6 = RF_KFE, frame 1: 7.6 > 7.5
+    assert gen.too_fast(f) == (1, "RF_KFE", pytest.approx(7.6))
+    f[1, 29 + 6] = 7.5                    # at the limit: allowed
+    assert gen.too_fast(f) is None
