@@ -635,7 +635,7 @@ def record_standup(act, config, s: GenSettings = S) -> md.Clip:
     steps = int(round(s.standup_max_s / s.dt))
     env = teacher_env(config, env_aow.TASK_STANDUP, walk_prefix_s=(0.0, 0.0), nav_vx=(0.0, 0.0),
                       nav_yaw=(0.0, 0.0), sit_time_s=(s.standup_max_s + 1.0,) * 2,
-                      episode_s=s.standup_max_s + 2.0 + env_aow.EnvConfig().sit_buffer_s)
+                      episode_s=s.standup_max_s + 2.0 + config["env"]["sit_buffer_s"])
     try:
         frames, rec, fell = drive(act, env, steps)
     finally:

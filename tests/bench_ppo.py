@@ -135,9 +135,12 @@ def parse(item: str):
     return key, tuple(value) if isinstance(value, list) else value
 
 
-def label_of(result: dict) -> str:
-    """The table's name of a result file's variant: sb3, ppo or ppo:<its --set items>."""
-    return result["algo"] if result["algo"] == "sb3" or not result["set"] else "ppo:" + ",".join(result["set"])
+def read_results(paths) -> list:
+    """Result files, each labelled for the table: sb3, ppo or ppo:<its --set items>."""
+    results = [json.loads(Path(p).read_text()) for p in paths]
+    for r in results:
+        r["label"] = r["algo"] if r["algo"] == "sb3" or not r["set"] else "ppo:" + ",".join(r["set"])
+    return results
 
 
 def last_return(result: dict) -> float:
@@ -193,29 +196,28 @@ def main() -> int:
         return one_run(args)
     out = Path(args.out)
     if args.report:
-        results = [{**r, "label": label_of(r)} for r in map(json.loads, map(Path.read_text, sorted(out.glob("*.json"))))]
+        results = read_results(sorted(out.glob("*.json")))
         print(report(results, out) if results else f"no result files in {out}")
         return 0
     out.mkdir(parents=True, exist_ok=True)
     jobs = []
     for task in args.tasks:
         for algo in args.algos:
-            label = algo if algo == "sb3" or not (args.tag or args.set) else f"ppo:{args.tag or ','.join(args.set)}"
+            name = algo if algo == "sb3" or not (args.tag or args.set) else f"ppo-{args.tag or '_'.join(args.set)}"
             for seed in args.seeds:
-                path = out / f"{task}_{label.replace(':', '-').replace(',', '_')}_{seed}.json"
+                path = out / f"{task}_{name}_{seed}.json"
                 cmd = [sys.executable, __file__, "--tasks", task, "--seeds", str(seed), "--steps", str(args.steps),
                        "--algos", algo, "--result", str(path)] + [a for s in args.set or () for a in ("--set", s)]
-                jobs.append((cmd, path, label))
+                jobs.append((cmd, path))
 
     def run(job):
-        cmd, path, label = job
+        cmd, path = job
         if not path.exists():
             subprocess.run(cmd, check=True)
         print(f"done: {path.name}", file=sys.stderr)
     with ThreadPoolExecutor(args.jobs) as pool:
         list(pool.map(run, jobs))
-    results = [{**json.loads(path.read_text()), "label": label} for _, path, label in jobs]
-    print(report(results, out))
+    print(report(read_results(path for _, path in jobs), out))
     return 0
 
 
