@@ -151,6 +151,8 @@ class EnvConfig:
     actuator_model: bool = False            # Sec. III-C stand-in: lag + latency on leg torque
     actuator_tau_s: float = 0.01            # first-order torque lag time constant (chosen)
     actuator_latency_steps: int = 1         # physics steps of command delay (chosen)
+    leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps leg joint speeds here (rad/s);
+                                            # 0: its default cap, 100 rad/s
     joint_vel_termination: bool = True      # paper Sec. III-C
     leg_vel_limit: float = 20.0             # chosen: the URDF's 7.5 ends 85 % of random-action steps
     wheel_vel_limit: float = 30.0           # robot/README.md
@@ -247,7 +249,8 @@ def check_config(cfg: EnvConfig) -> None:
                      (w.shape == (NUM_TASKS,) and w[TASK_STANDUP] > 0 and cfg.walk_prefix_s[1]
                       + cfg.sit_time_s[1] + cfg.sit_buffer_s >= cfg.episode_s,
                       "walk prefix + sit time + buffer >= episode_s"),
-                     (set(cfg.weights) != set(TERMS), f"weights must name exactly the terms {TERMS}")):
+                     (set(cfg.weights) != set(TERMS), f"weights must name exactly the terms {TERMS}"),
+                     (cfg.leg_speed_cap < 0, "leg_speed_cap must be >= 0 (0: Bullet's own 100 rad/s)")):
         if bad:
             raise ValueError(f"EnvConfig: {msg} (task_weights {cfg.task_weights}, num_envs {cfg.num_envs})")
 
@@ -390,11 +393,15 @@ class World:
         return body
 
     def _set_up_body(self, robot, body):
-        """A freshly loaded robot's damping, collision groups and motors (off for TORQUE_CONTROL)."""
+        """A freshly loaded robot's damping, collision groups, leg speed cap and motors (off for
+        TORQUE_CONTROL)."""
         p, touches = self.p, GROUP_GROUND | int(self.table_group[robot])
         for link in range(-1, 16):
             p.changeDynamics(body, link, linearDamping=0, angularDamping=0)   # Bullet default 0.04
             p.setCollisionFilterGroupMask(body, link, GROUP_ROBOTS, touches)
+        if self.cfg.leg_speed_cap > 0:    # a drive at its speed limit: no faster, whatever the torque
+            for joint in LEG_JOINTS.tolist():
+                p.changeDynamics(body, joint, maxJointVelocity=self.cfg.leg_speed_cap)
         # TORQUE_CONTROL needs Bullet's default velocity motors switched off first
         p.setJointMotorControlArray(body, ALL_JOINTS, pb.VELOCITY_CONTROL, forces=[0] * 16)
 

@@ -172,19 +172,35 @@ def standup_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float):
     return stand, sit
 
 
-def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = None) -> dict:
-    """The skills table of the README, written to eval.json in out_dir (default: beside path)."""
+def with_noise(act, std: float, seed: int):
+    """act plus N(0, std^2) on every action from a generator of its own (std 0: act itself):
+    the policy as training samples it, when std is its learned action std."""
+    if std == 0:
+        return act
+    gen = torch.Generator().manual_seed(seed)
+    return lambda obs: act(obs) + std * torch.randn(obs.shape[0], env_aow.NUM_ACTIONS, generator=gen)
+
+
+def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = None,
+             action_noise: float = 0.0) -> dict:
+    """The skills table of the README, written to eval.json in out_dir (default: beside path);
+    with action_noise > 0 the actions carry that noise and the file is eval_noise<std>.json."""
     if episodes < 1:
         raise EvalError(f"--robots {episodes}: evaluate at least one robot per skill")
+    if not action_noise >= 0:
+        raise EvalError(f"--action-noise {action_noise}: must be >= 0 (0: the mean action)")
     act, config, iteration = load_policy(path)
     weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
     table = {"checkpoint": str(path), "iteration": iteration, "robots": episodes}
+    if action_noise:
+        table["action_noise"] = action_noise
 
     def episodes_of(task: str, **overrides):         # every robot on `task`
         weights = tuple(float(t == task) for t in env_aow.AowEnv.TASK_NAMES)
         env = env_for(config, num_envs=episodes, seed=seed, task_weights=weights, **overrides)
         try:
-            return (*run_episodes(act, env, int(env.cfg.episode_s / env.dt) + 1), env.dt)
+            return (*run_episodes(with_noise(act, action_noise, seed), env, int(env.cfg.episode_s / env.dt) + 1),
+                    env.dt)
         finally:
             env.close()
 
@@ -205,13 +221,15 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
               if isinstance(v, dict) else v for k, v in table.items()}       # JSON has no NaN: null
     out_dir = Path(out_dir or Path(path).parent)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "eval.json").write_text(json.dumps(strict, indent=2, allow_nan=False))
+    name = f"eval_noise{action_noise:g}.json" if action_noise else "eval.json"
+    (out_dir / name).write_text(json.dumps(strict, indent=2, allow_nan=False))
     return table
 
 
 def format_eval(table: dict) -> str:
     lines = [f"evaluation of {table['checkpoint']} (iteration {table['iteration']}, "
-             f"{table['robots']} robots per skill, fixed seed)"]
+             f"{table['robots']} robots per skill, fixed seed"
+             + (f", action noise std {table['action_noise']:g})" if "action_noise" in table else ")")]
     lines += [f"  {skill:22s} " + ", ".join(f"{k} {v:.3f}" for k, v in values.items())
               for skill, values in table.items() if isinstance(values, dict)]
     return "\n".join(lines)
@@ -317,6 +335,8 @@ def main(argv=None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     e = sub.add_parser("eval", help="fixed-seed episodes of every skill -> table, eval.json")
     e.add_argument("--robots", type=int, default=32, help="robots per skill")
+    e.add_argument("--action-noise", type=float, default=0.0, help="std of Gaussian noise on every action "
+                   "(0: the mean action; the run's policy/std in metrics.csv: the policy as trained)")
     p = sub.add_parser("play", help="scripted selector changes -> play.gif, curves.png, policy.pt")
     for command in (e, p):
         command.add_argument("--run-name", default="paper")
@@ -331,7 +351,7 @@ def main(argv=None) -> int:
         path = policy_of(run_dir, args.checkpoint)
         if args.command == "eval":
             out = None if path.name == "checkpoint.pt" else run_dir
-            print(format_eval(evaluate(path, episodes=args.robots, out_dir=out)))
+            print(format_eval(evaluate(path, episodes=args.robots, out_dir=out, action_noise=args.action_noise)))
         else:
             print(play(path, run_dir))
         return 0

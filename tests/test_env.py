@@ -536,6 +536,26 @@ def test_actuator_model_slows_the_knee_response():
     assert (moved[0] > 0.03).all()                                  # and they do move at all
 
 
+def test_leg_speed_cap_holds_the_legs_at_it():
+    top = {}
+    for cap in (0.0, 7.5):
+        env = make(n=1, weights=(1, 0, 0), leg_speed_cap=cap, reset_joint_noise=0.0,
+                   joint_vel_termination=False)
+        env.reset()
+        speeds = []
+        for k in range(15):                          # every leg joint at full action, flipping each 0.1 s
+            a = zeros(env)
+            a[0, env_aow.LEG_JOINTS] = 10.0 if (k // 5) % 2 == 0 else -10.0
+            env.step(a)
+            speeds.append(np.abs(env.worlds[0].qd[0, env_aow.LEG_JOINTS]).max())
+        top[cap] = max(speeds)
+        env.close()
+    assert top[0.0] > 20.0, top                      # uncapped the thrashing legs pass 20 rad/s
+    assert 7.0 < top[7.5] <= 7.5 + 1e-9, top         # capped they reach 7.5 and no more
+    with pytest.raises(ValueError, match="leg_speed_cap"):
+        make(n=1, weights=(1, 0, 0), leg_speed_cap=-1.0)
+
+
 def test_pushes_and_randomisation_switches():
     env = make(n=2, weights=(1, 0, 0), pushes=True, push_interval_s=0.02, push_vel=1.0,
                randomize_friction=True, randomize_payload=True)

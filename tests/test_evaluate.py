@@ -107,3 +107,17 @@ def test_the_shipped_policy_is_the_paper_preset_of_this_code():
     assert not differ, f"the paper preset changed in {differ}: retrain and ship policies/paper again"
     actor = torch.jit.load(str(ROOT / "policies" / "paper" / "policy.pt"))
     assert actor(torch.zeros(3, 63)).shape == (3, 16) and about["iteration"] == paper.iterations
+
+
+def test_action_noise_is_seeded_gaussian_around_the_mean_action():
+    import torch
+    mean = lambda obs: torch.full((obs.shape[0], 16), 0.3)           # noqa: E731  a fixed "policy"
+    assert evaluate.with_noise(mean, 0.0, seed=1) is mean             # std 0: the policy itself
+    obs = torch.zeros(4000, 63)
+    a = evaluate.with_noise(mean, 0.5, seed=1)(obs)                   # 64,000 draws
+    # mean 0.3 +- 3 x 0.5 / sqrt(64,000) = 0.006; std 0.5 within 1 %
+    assert abs(a.mean().item() - 0.3) < 0.006 and abs(a.std().item() - 0.5) < 0.005
+    assert torch.equal(a, evaluate.with_noise(mean, 0.5, seed=1)(obs))       # the same seed repeats
+    assert not torch.equal(a, evaluate.with_noise(mean, 0.5, seed=2)(obs))
+    with pytest.raises(evaluate.EvalError, match="--action-noise -1"):
+        evaluate.evaluate(ROOT / "no_such" / "checkpoint.pt", action_noise=-1)
