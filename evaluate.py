@@ -172,12 +172,12 @@ def standup_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float):
     return stand, sit
 
 
-def with_noise(act, std: float, seed: int):
+def with_noise(act, std, seed: int):
     """act plus N(0, std^2) on every action from a generator of its own (std 0: act itself):
-    the policy as training samples it, when std is its learned action std."""
-    if std == 0:
+    the policy as training samples it, when std is its learned action std (a float or (A,))."""
+    if np.all(np.asarray(std) == 0):
         return act
-    gen = torch.Generator().manual_seed(seed)
+    gen, std = torch.Generator().manual_seed(seed), torch.as_tensor(std, dtype=torch.float32)
     return lambda obs: act(obs) + std * torch.randn(obs.shape[0], env_aow.NUM_ACTIONS, generator=gen)
 
 
@@ -311,9 +311,11 @@ def export_policy(checkpoint: Path, out_dir: Path) -> Path:
     (the run's settings, its iteration and CONTRACT) of a checkpoint, into out_dir."""
     state, config = load_run(checkpoint)
     out_dir.mkdir(parents=True, exist_ok=True)
-    export_actor(agent_from(state, config), str(out_dir / "policy.pt"))
+    agent = agent_from(state, config)
+    export_actor(agent, str(out_dir / "policy.pt"))
+    std = agent.actor_critic.log_std.detach().exp().tolist()     # the noise training sampled with
     (out_dir / "policy.json").write_text(json.dumps({"iteration": state["iteration"], **CONTRACT,
-                                                     "config": config}, indent=2))
+                                                     "action_std": std, "config": config}, indent=2))
     return out_dir / "policy.pt"
 
 

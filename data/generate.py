@@ -20,7 +20,7 @@ The teachers live in data/policies/<name>/ (TorchScript actor, policy.json): `ma
 trains them and `generate.py ship` copies them there from runs/.
 Each clip also gets a strip of five frames rendered headless (data/strips/).
 
-Shell: python data/generate.py [all|walk|duck|standup|strips|ship] [--from-teachers]
+Shell: python data/generate.py [all|walk|duck|standup|strips|ship] [--from-teachers [--teacher-noise]]
 
 Left out: an MPC (the tracking law is a fixed-gain controller), stepping gaits (turning is
 discussed in data/README.md), uneven ground (the env's ground is a plane).
@@ -33,12 +33,13 @@ K optimisation knots, M dense time samples of the optimisation.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import shutil
 import sys
 import time
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +79,10 @@ class GenSettings:
     target's 0.2)."""
     walk_tol_yaw: float = 0.1
     """rad/s, largest |mean yaw rate - command| of a kept teacher clip (chosen, as walk_tol_vx)."""
+    teacher_noise: bool = False
+    """True (--teacher-noise): the teachers' actions sampled with their learned std (policy.json
+    action_std), seeded, as in their training; False: the mean action. The shipped policy
+    turns only with its noise (EXPERIMENTS.md, action-noise)."""
     accel: float = 1.0
     """m/s^2 ramp of the commanded speed: a step makes the trunk pitch (measured here: a
     step to 0.8 m/s, legs held by the integral alone, ended in a fall within 1 s)."""
@@ -288,14 +293,20 @@ class RecordError(RuntimeError):
     """A teacher that is missing, falls, kneels or cannot do what a clip asks."""
 
 
-def load_teacher(name: str):
-    """(act: raw obs -> mean action, the teacher run's settings) of data/policies/<name>/."""
+def load_teacher(name: str, s: GenSettings = S):
+    """(act: raw obs -> action, the teacher run's settings) of data/policies/<name>/: the mean
+    action, or with s.teacher_noise one sampled with the teacher's own std (seed 0)."""
     import evaluate
     path = TEACHERS / name / "policy.pt"
     if not path.is_file():
         raise RecordError(f"{path}: no such teacher; `make teachers` trains and ships it")
     act, config, _ = evaluate.load_policy(path)
-    return act, config
+    if not s.teacher_noise:
+        return act, config
+    std = json.loads(path.with_name("policy.json").read_text()).get("action_std")
+    if std is None:
+        raise RecordError(f"{path.with_name('policy.json')}: no action_std to sample with; ship it again")
+    return evaluate.with_noise(act, std, seed=0), config
 
 
 def teacher_env(config: dict, task: int, **overrides):
@@ -393,7 +404,7 @@ def make_walk(s: GenSettings = S, from_teacher: bool = False) -> list:
     """Record and write data/walk_*.json (earlier walk files are removed first): the driving
     controller, or the walk teacher of data/policies/ (clips off their command left out)."""
     if from_teacher:
-        recorded, left_out = record_walk_teacher(*load_teacher("walk_teacher"), s)
+        recorded, left_out = record_walk_teacher(*load_teacher("walk_teacher", s), s)
         if not recorded:
             raise RecordError(f"walk: no command was followed within +-{s.walk_tol_vx} m/s, "
                               f"+-{s.walk_tol_yaw} rad/s: {left_out}")
@@ -659,7 +670,7 @@ def record_standup(act, config, s: GenSettings = S) -> md.Clip:
 
 def make_standup(s: GenSettings = S, from_teacher: bool = False):
     """data/standup.json and data/sitdown.json = motion_data.reverse(standup)."""
-    clip = record_standup(*load_teacher("standup_teacher"), s) if from_teacher else kinematic_standup(s)
+    clip = record_standup(*load_teacher("standup_teacher", s), s) if from_teacher else kinematic_standup(s)
     md.save_clip(clip, DATA / "standup.json")
     sit = md.reverse(md.load_clip(DATA / "standup.json"))
     sit.name = "sitdown.json"
@@ -745,17 +756,20 @@ def main(argv=None) -> int:
                         help="ship: copy the trained teachers of runs/ into data/policies/")
     parser.add_argument("--from-teachers", action="store_true",
                         help="walk and standup: record the teachers of data/policies/ (`make teachers`)")
+    parser.add_argument("--teacher-noise", action="store_true",
+                        help="with --from-teachers: sample the teachers' actions with their own std")
     args = parser.parse_args(argv)
+    s = replace(S, teacher_noise=args.teacher_noise)
     t0 = time.perf_counter()
     try:
         if args.what == "ship":
             ship_teachers()
         if args.what in ("all", "walk"):
-            make_walk(from_teacher=args.from_teachers)
+            make_walk(s, from_teacher=args.from_teachers)
         if args.what in ("all", "duck"):
             make_duck()
         if args.what in ("all", "standup"):
-            make_standup(from_teacher=args.from_teachers)
+            make_standup(s, from_teacher=args.from_teachers)
         if args.what in ("all", "strips"):
             make_strips()
     except RecordError as err:

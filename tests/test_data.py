@@ -378,6 +378,29 @@ def test_a_missing_teacher_or_run_is_named(tmp_path):
         gen.ship_teachers(tmp_path)
 
 
+def test_teacher_noise_samples_with_the_shipped_std(tmp_path, monkeypatch):
+    import json
+    import torch
+
+    class Still(torch.nn.Module):                       # a "teacher" whose mean action is 0
+        def forward(self, obs):
+            return torch.zeros(obs.shape[0], 16)
+    (tmp_path / "t").mkdir()
+    torch.jit.script(Still()).save(str(tmp_path / "t" / "policy.pt"))
+    about = {"iteration": 1, "config": {}}
+    (tmp_path / "t" / "policy.json").write_text(json.dumps(about))
+    monkeypatch.setattr(gen, "TEACHERS", tmp_path)
+    noisy = gen.GenSettings(teacher_noise=True)
+    assert gen.load_teacher("t")[0](torch.ones(5, 63)).abs().max() == 0      # the mean action
+    with pytest.raises(gen.RecordError, match="t/policy.json: no action_std"):
+        gen.load_teacher("t", noisy)
+    std = np.linspace(0.1, 1.0, 16).tolist()            # one std per action
+    (tmp_path / "t" / "policy.json").write_text(json.dumps({**about, "action_std": std}))
+    a = gen.load_teacher("t", noisy)[0](torch.ones(20000, 63))
+    # the sample std of 20,000 draws is within 3 % of the true one (its own spread: 0.5 %)
+    np.testing.assert_allclose(a.std(0).numpy(), std, rtol=0.03)
+
+
 def test_too_fast_names_the_first_leg_joint_over_the_urdf_limit():
     f = np.zeros((3, md.FRAME_DIM))
     assert gen.too_fast(f) is None
