@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 import env_aow
+import motion_data as md
 from env_aow import PHASE_SIT, PHASE_STOOD
 from ppo import PPO, PPOConfig, export_actor
 
@@ -99,7 +100,8 @@ def run_episodes(act, env, max_steps: int):
         alive_t.append(alive.clone())
         for key, value in extras["state"].items():
             records[key].append(torch.as_tensor(value).clone())
-        records["style"].append(extras["style"].clone())
+        for key in ("style", "phi", "phi_next"):         # the style score's transitions
+            records[key].append(extras[key].clone())
         fell |= alive & dones & ~extras["time_outs"]
         alive &= ~dones
         if not alive.any():
@@ -172,6 +174,115 @@ def standup_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float):
     return stand, sit
 
 
+# ========== style fidelity: does the policy move like its motion data? (a classifier
+# two-sample test, independent of the training discriminators)
+# the data each style is scored against: the `paper` preset's clips, whatever the run trained
+# with, so a data-free twin is scored against the same data
+STYLE_DATA = {"walk": ("data/walk_*.json",), "duck": ("data/duck.json",), "sit": ("data/sitdown.json",)}
+# the smallest difference the score may see, per phi column group (chosen: about a sensor's
+# resolution); both samples get N(0, floor^2) noise, so a data column that is nearly constant
+# (the legs of the walk clips: 0.016 rad/s) cannot make every policy separable by its jitter
+PHI_FLOORS = {"lin_vel_b": 0.05, "ang_vel_b": 0.1, "height": 0.01, "gravity_b": 0.02, "leg_pos": 0.05,
+              "joint_vel": 0.5, "wheel_pos_b": 0.01}
+STYLE_SAMPLES = 4000                    # transitions per side at most (evenly thinned)
+
+
+def phi_names() -> list:
+    """Names of the 2 P columns of a transition (phi(s), phi(s'))."""
+    legs = [md.JOINT_NAMES[j] for j in md.LEG_JOINTS]
+    one = ([f"base v{a}" for a in "xyz"] + [f"base w{a}" for a in "xyz"] + ["height"]
+           + [f"gravity {a}" for a in "xyz"] + [f"{j} q" for j in legs] + [f"{j} qd" for j in md.JOINT_NAMES]
+           + [f"{w} wheel {a}" for w in md.LEGS for a in "xyz"])
+    return one + [f"next {n}" for n in one]
+
+
+def auc(scores_pos: np.ndarray, scores_neg: np.ndarray) -> float:
+    """ROC AUC = P(a positive scores above a negative), ties counted half (Mann-Whitney U)."""
+    both = np.concatenate([scores_pos, scores_neg])
+    values, inverse, counts = np.unique(both, return_inverse=True, return_counts=True)
+    ranks = (np.cumsum(counts) - (counts - 1) / 2.0)[inverse]           # tied values share a rank
+    u = ranks[: len(scores_pos)].sum() - len(scores_pos) * (len(scores_pos) + 1) / 2.0
+    return float(u / (len(scores_pos) * len(scores_neg)))
+
+
+def two_sample_score(x_policy: np.ndarray, x_data: np.ndarray, floors: np.ndarray, seed: int = 0,
+                     steps: int = 300) -> dict:
+    """x_*: (n, D) transitions, floors: (D,). A fresh MLP classifier trained on half of each
+    sample and scored on the other half: its ROC AUC (0.5: indistinguishable, 1: apart); the
+    mean distance of a policy transition to its nearest data transition, RMS over columns in
+    units of max(pooled std, floor); and the columns whose means differ most in those units."""
+    rng, gen = np.random.default_rng(seed), torch.Generator().manual_seed(seed)
+    n = min(len(x_policy), len(x_data), STYLE_SAMPLES)
+    x_p = x_policy[np.linspace(0, len(x_policy) - 1, n).astype(int)]
+    x_d = x_data[np.linspace(0, len(x_data) - 1, n).astype(int)]
+    scale = np.maximum(np.concatenate([x_p, x_d]).std(0), floors)                    # (D,)
+    z_p, z_d = x_p / scale, x_d / scale
+    noisy = [torch.as_tensor((z + rng.normal(size=z.shape) * floors / scale).astype(np.float32))
+             for z in (z_p, z_d)]
+    halves = [rng.permutation(n) for _ in range(2)]
+    train = [z[h[: n // 2]] for z, h in zip(noisy, halves)]
+    test = [z[h[n // 2:]] for z, h in zip(noisy, halves)]
+    mean = torch.cat(train).mean(0)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        net = torch.nn.Sequential(torch.nn.Linear(z_p.shape[1], 64), torch.nn.ReLU(),
+                                  torch.nn.Linear(64, 64), torch.nn.ReLU(), torch.nn.Linear(64, 1))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    x_train, y_train = torch.cat(train) - mean, torch.cat([torch.ones(len(train[0])), torch.zeros(len(train[1]))])
+    for _ in range(steps):
+        idx = torch.randint(len(x_train), (256,), generator=gen)
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(net(x_train[idx]).squeeze(-1), y_train[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        score = auc(net(test[0] - mean).squeeze(-1).numpy(), net(test[1] - mean).squeeze(-1).numpy())
+    zp, zd = torch.as_tensor(z_p), torch.as_tensor(z_d)
+    nearest = torch.cat([torch.cdist(chunk, zd).min(1).values for chunk in zp.split(1024)])
+    gap = np.abs(z_p.mean(0) - z_d.mean(0))                                          # (D,)
+    names = phi_names()
+    return {"auc": score, "nn_distance": float(nearest.mean() / math.sqrt(z_p.shape[1])),
+            "transitions": int(n), "largest_gaps": [[names[i], round(float(gap[i]), 3)] for i in np.argsort(-gap)[:3]]}
+
+
+def style_transitions(records: dict, alive: np.ndarray, style: int) -> np.ndarray:
+    """The policy's transitions (phi(s), phi(s')) while its selector was `style`. (n, 2 P)"""
+    mask = alive & (records["style"] == style)                                      # (T, N)
+    return np.concatenate([records["phi"][mask], records["phi_next"][mask]], 1)
+
+
+def data_transitions(style: str, dt: float) -> np.ndarray:
+    """Every transition of a style's clips on the motion grid (motion_data.MotionSampler). (M, 2 P)"""
+    paths = sorted(p for pattern in STYLE_DATA[style] for p in ROOT.glob(pattern))
+    sampler = md.MotionSampler([md.load_clip(p) for p in paths], dt=dt)
+    return np.concatenate([sampler.phi_s.numpy(), sampler.phi_s2.numpy()], 1)
+
+
+def phi_floors() -> np.ndarray:
+    """PHI_FLOORS as one floor per transition column. (2 P,)"""
+    one = np.zeros(md.PHI_DIM)
+    for group, sl in md.PHI_SLICES.items():
+        one[sl] = PHI_FLOORS[group]
+    return np.concatenate([one, one])
+
+
+def style_score(name: str, records: dict, alive: np.ndarray, fell: np.ndarray, dt: float) -> dict:
+    """two_sample_score of the policy's transitions under style `name` against STYLE_DATA[name]."""
+    x_policy = style_transitions(records, alive, env_aow.AowEnv.STYLE_NAMES.index(name))
+    if len(x_policy) < 2:
+        return {"auc": float("nan"), "nn_distance": float("nan"), "transitions": len(x_policy)}
+    return two_sample_score(x_policy, data_transitions(name, dt), phi_floors())
+
+
+def json_safe(x):
+    """NaN and inf as None, through dicts and lists (JSON has neither)."""
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    return None if isinstance(x, float) and not math.isfinite(x) else x
+
+
 def with_noise(act, std, seed: int):
     """act plus N(0, std^2) on every action from a generator of its own (std 0: act itself):
     the policy as training samples it, when std is its learned action std (a float or (A,))."""
@@ -204,11 +315,15 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
         finally:
             env.close()
 
+    styled = {}                                       # style -> the episodes that show it
     if weight["walk"] > 0:
-        table["walk"] = walk_metrics(*episodes_of("walk"))
+        styled["walk"] = episodes_of("walk")
+        table["walk"] = walk_metrics(*styled["walk"])
     if weight["duck"] > 0:
         for name, prefix in (("duck", 0.0), ("switch_walk_to_duck", 2.0)):
-            table[name] = duck_metrics(*episodes_of("duck", walk_prefix_s=(prefix, prefix)))
+            records = episodes_of("duck", walk_prefix_s=(prefix, prefix))
+            table[name] = duck_metrics(*records)
+            styled.setdefault("duck", records)
     if weight["standup"] > 0:
         # the sit command at 5 s for every robot, so a 2 s walk still leaves 3 s to stand
         for name, prefix in (("standup", 0.0), ("switch_walk_to_stand", 2.0)):
@@ -217,8 +332,9 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
             if name == "standup":
                 table["sitdown"] = sit
                 table["switch_stand_to_sit"] = {"success_rate": sit["success_rate"]}
-    strict = {k: {m: None if isinstance(x, float) and not math.isfinite(x) else x for m, x in v.items()}
-              if isinstance(v, dict) else v for k, v in table.items()}       # JSON has no NaN: null
+                styled["sit"] = records
+    table["style"] = {name: style_score(name, *records) for name, records in styled.items()}
+    strict = json_safe(table)
     out_dir = Path(out_dir or Path(path).parent)
     out_dir.mkdir(parents=True, exist_ok=True)
     name = f"eval_noise{action_noise:g}.json" if action_noise else "eval.json"
@@ -231,7 +347,11 @@ def format_eval(table: dict) -> str:
              f"{table['robots']} robots per skill, fixed seed"
              + (f", action noise std {table['action_noise']:g})" if "action_noise" in table else ")")]
     lines += [f"  {skill:22s} " + ", ".join(f"{k} {v:.3f}" for k, v in values.items())
-              for skill, values in table.items() if isinstance(values, dict)]
+              for skill, values in table.items() if isinstance(values, dict) and skill != "style"]
+    for name, v in table.get("style", {}).items():     # 0.5: moves like its data
+        gaps = ", ".join(f"{col} {gap}" for col, gap in v.get("largest_gaps", []))
+        lines.append(f"  {'style ' + name:22s} auc {v['auc']:.3f}, nn_distance {v['nn_distance']:.3f}, "
+                     f"{v['transitions']} transitions; largest gaps: {gaps}")
     return "\n".join(lines)
 
 

@@ -121,3 +121,28 @@ def test_action_noise_is_seeded_gaussian_around_the_mean_action():
     assert not torch.equal(a, evaluate.with_noise(mean, 0.5, seed=2)(obs))
     with pytest.raises(evaluate.EvalError, match="--action-noise -1"):
         evaluate.evaluate(ROOT / "no_such" / "checkpoint.pt", action_noise=-1)
+
+
+def test_auc_by_hand():
+    assert evaluate.auc(np.array([1.0, 2.0, 3.0]), np.array([0.0, 0.5])) == 1.0   # every pair ordered
+    assert evaluate.auc(np.array([0.0]), np.array([1.0])) == 0.0
+    assert evaluate.auc(np.array([1.0, 1.0]), np.array([1.0, 1.0])) == 0.5          # all ties: half
+    # positives {1, 3}, negatives {2}: pairs (1 < 2), (3 > 2) -> 1 of 2
+    assert evaluate.auc(np.array([1.0, 3.0]), np.array([2.0])) == 0.5
+
+
+def test_style_score_tells_apart_only_what_differs_above_the_floors():
+    rng = np.random.default_rng(0)
+    floors = evaluate.phi_floors()                                    # (100,)
+    same = [rng.normal(size=(2000, 100)) for _ in range(2)]           # one distribution, twice
+    s = evaluate.two_sample_score(*same, floors=np.full(100, 1e-9))
+    assert abs(s["auc"] - 0.5) < 0.05, s
+    shifted = same[1].copy()
+    shifted[:, :5] += 2.0                                             # five columns moved by 2 std
+    s = evaluate.two_sample_score(same[0], shifted, floors=np.full(100, 1e-9))
+    assert s["auc"] > 0.95 and {name for name, _ in s["largest_gaps"]} <= set(evaluate.phi_names()[:5]), s
+    # data constant in every column, the policy jittering at a fifth of each floor: no floor
+    # separates them perfectly, the floors hide it
+    still, jitter = np.zeros((2000, 100)), rng.normal(size=(2000, 100)) * 0.2 * floors
+    assert evaluate.two_sample_score(jitter, still, floors=np.full(100, 1e-9))["auc"] > 0.95
+    assert evaluate.two_sample_score(jitter, still, floors=floors)["auc"] < 0.6
