@@ -5,15 +5,16 @@ Paper: Vollenweider et al., arXiv:2203.14912. Sec. III: the skills a policy must
 two wheels, sit down again) and the selector switches between them; Sec. III-B: the
 sit-down's touchdown, gentler with the reversed stand-up as its prior.
 
-  eval   fixed-seed episodes of every skill the run trained -> a table and eval.json
+  eval   fixed-seed episodes of every skill the run trained -> a table and eval.json, with
+         a style-fidelity score per style with data (does the policy move like its clips?)
   play   a scripted tour of the selector changes -> play.gif, curves.png, policy.pt
 
 Shell: python evaluate.py eval --checkpoint runs/paper/checkpoint.pt [--robots 32]
        python evaluate.py play --run-name paper
 A checkpoint carries its settings (multiamp.py writes them), so this file needs only
-env_aow.py and ppo.py beside it. Every robot is scored on its FIRST episode, under the
+env_aow.py, ppo.py and motion_data.py beside it. Every robot is scored on its FIRST episode, under the
 policy's mean action, with pushes off.
-Imports: numpy, torch, matplotlib, pillow, env_aow, ppo.
+Imports: numpy, torch, matplotlib, pillow, env_aow, ppo, motion_data.
 Dimensions: T steps, N robots.
 """
 from __future__ import annotations

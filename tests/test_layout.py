@@ -2,7 +2,8 @@
 
 A concept file may import only what its docstring allows: ppo.py and discriminator.py torch
 + the standard library, motion_data.py numpy (+ torch), env_aow.py adds pybullet and
-motion_data (for the one phi definition), evaluate.py needs env_aow and ppo (not multiamp),
+motion_data (for the one phi definition), evaluate.py needs env_aow, ppo and motion_data (the
+style score's clips; not multiamp),
 multiamp.py wires them all.
 """
 import ast
@@ -17,7 +18,7 @@ THIRD_PARTY = {
     "discriminator.py": {"torch"},
     "motion_data.py": {"numpy", "torch"},
     "env_aow.py": {"numpy", "torch", "pybullet", "pybullet_data", "motion_data"},
-    "evaluate.py": {"numpy", "torch", "matplotlib", "PIL", "env_aow", "ppo"},
+    "evaluate.py": {"numpy", "torch", "matplotlib", "PIL", "env_aow", "ppo", "motion_data"},
     "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "ppo", "discriminator", "motion_data",
                     "evaluate"},
 }
