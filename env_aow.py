@@ -432,6 +432,7 @@ class World:
         self.quat = np.zeros((n, 4))                                         # xyzw
         self.q, self.qd, self.wheel_w = np.zeros((n, 16)), np.zeros((n, 16)), np.zeros((n, 4, 3))
         self.ground = np.zeros((n, 17), bool)
+        self.front_force = np.zeros(n)                                       # N, both front wheels
 
     def timer(self, name) -> CpuTimer:
         """`with self.timer("sim"):` adds the block's CPU seconds to that bench timer."""
@@ -453,22 +454,27 @@ class World:
         self.q[idx], self.qd[idx] = q_qd_tau[:, 0], q_qd_tau[:, 1]
         self.tau[idx[:, None], WHEEL_JOINTS] = q_qd_tau[:, 2, WHEEL_JOINTS]    # the velocity motors' torque
         self.wheel_w[idx] = [[link[0] for link in r] for r in wheels]
-        self.ground[idx], self.table_c[idx] = False, False
+        self.ground[idx], self.table_c[idx], self.front_force[idx] = False, False, 0.0
         if contacts:
             self._read_contacts(idx)
         self._derive_state()
 
     def _read_contacts(self, idx):
-        """Ground and table contacts of robots idx, from one getContactPoints call for the world."""
-        # rows (body A, body B, link A, link B), read both ways
-        c = np.array([cp[1:5] for cp in self.p.getContactPoints()], dtype=np.int64).reshape(-1, 4)
+        """Ground and table contacts of robots idx, from one getContactPoints call for the world,
+        and the front wheels' normal force on the ground (of the last physics step)."""
+        points = self.p.getContactPoints()
+        # rows (body A, body B, link A, link B), read both ways; the normal force of each
+        c = np.array([cp[1:5] for cp in points], dtype=np.int64).reshape(-1, 4)
+        force = np.array([cp[9] for cp in points], dtype=np.float64)
         for body, other, link in ((c[:, 0], c[:, 1], c[:, 2]), (c[:, 1], c[:, 0], c[:, 3])):
             robot = self.robot_of[body]                                      # -1: not a robot
             wanted = (robot >= 0) & np.isin(robot, idx)
-            robot, other, link = robot[wanted], other[wanted], link[wanted]
+            robot, other, link, f = robot[wanted], other[wanted], link[wanted], force[wanted]
             on_ground = other == self.plane
             self.ground[robot[on_ground], link[on_ground] + 1] = True
             self.table_c[robot[other == self.tables[robot]]] = True
+            front = on_ground & np.isin(link, FRONT_WHEELS)
+            np.add.at(self.front_force, robot[front], f[front])
 
     def _derive_state(self):
         """Base-frame quantities, alpha, contact flags and phi(s) of the current state."""
@@ -768,7 +774,8 @@ class World:
         phase = np.where(tasks == TASK_STANDUP, np.where(tr.ep_step >= self.sit_step, PHASE_SIT, stood),
                          PHASE_BEFORE_STAND)
         return {"base_height": self.height, "alpha": self.alpha, "standing": self.standing,
-                "front_contact": self.front_c, "leg_contact": self.leg_c, "table_contact": self.table_c,
+                "front_contact": self.front_c, "front_force": self.front_force.copy(),
+                "leg_contact": self.leg_c, "table_contact": self.table_c,
                 "goal_dx": goal_dx,
                 "knee_torque": self.tau[:, KFE], "base_vz": self.lin_w[:, 2], "command": cmd,
                 "lin_vel_error": np.linalg.norm(cmd[:, :2] - lin_b[:, :2], axis=1) * (tasks == TASK_WALK),

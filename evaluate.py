@@ -163,15 +163,16 @@ def standup_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float):
         & (s["alpha"][-1] > math.radians(60.0))
     sitting = (s["phase"] == PHASE_SIT) & alive
     touch = sitting[1:] & s["front_contact"][1:] & ~s["front_contact"][:-1]    # (T-1, N)
-    vz, knee = [], []
+    peaks = {"base_vz": [], "knee_torque": [], "front_force": []}
     for robot in np.flatnonzero(stood & touch.any(0)):
         step = int(np.argmax(touch[:, robot])) + 1
         window = slice(max(step - 5, 0), step + 6)
-        vz.append(np.abs(s["base_vz"][window, robot][alive[window, robot]]).max())
-        knee.append(np.abs(s["knee_torque"][window, robot][alive[window, robot]]).max())
+        for key, values in peaks.items():
+            values.append(np.abs(s[key][window, robot][alive[window, robot]]).max())
+    mean = lambda key: float(np.mean(peaks[key])) if peaks[key] else nan        # noqa: E731
     sit = {"success_rate": float(sat.sum() / stood.sum()) if stood.any() else nan,
-           "peak_vertical_speed_m_s": float(np.mean(vz)) if vz else nan,
-           "peak_knee_torque_Nm": float(np.mean(knee)) if knee else nan}
+           "peak_vertical_speed_m_s": mean("base_vz"), "peak_knee_torque_Nm": mean("knee_torque"),
+           "peak_front_wheel_force_N": mean("front_force")}
     return stand, sit
 
 

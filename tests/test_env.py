@@ -536,6 +536,19 @@ def test_actuator_model_slows_the_knee_response():
     assert (moved[0] > 0.03).all()                                  # and they do move at all
 
 
+def test_front_wheel_force_carries_its_share_of_the_weight():
+    env = make(n=1, weights=(1, 0, 0), reset_joint_noise=0.0, reset_vel_noise=0.0)
+    env.reset()
+    for _ in range(50):                                      # 1 s standing still on four wheels
+        ex = env.step(zeros(env))[3]
+    (w,) = env.worlds
+    mass = sum(w.p.getDynamicsInfo(w.bodies[0], link)[0] for link in range(-1, 16))
+    force = float(ex["state"]["front_force"][0])
+    # at rest the four wheels carry m g; the front pair between 30 and 70 % of it
+    assert 0.3 * mass * 9.81 < force < 0.7 * mass * 9.81, (force, mass)
+    env.close()
+
+
 def test_leg_speed_cap_holds_the_legs_at_it():
     top = {}
     for cap in (0.0, 7.5):

@@ -19,14 +19,15 @@ def test_standup_metrics_on_hand_made_records():
     T, N, dt = 10, 3, 0.1
     f = lambda v=0.0: np.full((T, N), v)                                   # noqa: E731
     s = {"phase": f(0).astype(int), "standing": f(0).astype(bool), "front_contact": f(1).astype(bool),
-         "alpha": f(1.5), "nav_error": f(0.2), "base_vz": f(0.1), "knee_torque": np.full((T, N, 4), 5.0)}
+         "alpha": f(1.5), "nav_error": f(0.2), "base_vz": f(0.1), "knee_torque": np.full((T, N, 4), 5.0),
+         "front_force": f(100.0)}
     alive = f(1).astype(bool)
     # robot 0: stands at t = 2..5, drives (phase 1) from t = 3, sit command at t = 6, front
     # wheels down again at t = 7 with a vertical speed of 0.8 m/s and a knee torque of 30 Nm
     s["phase"][3:6, 0], s["phase"][6:, 0] = 1, 2
     s["standing"][2:6, 0] = True
     s["front_contact"][2:7, 0] = False
-    s["base_vz"][7, 0], s["knee_torque"][8, 0, 2] = -0.8, 30.0
+    s["base_vz"][7, 0], s["knee_torque"][8, 0, 2], s["front_force"][8, 0] = -0.8, 30.0, 650.0
     # robot 1: never stands, falls at t = 4;  robot 2: stands at t = 3 only, falls at t = 5
     alive[5:, 1] = False
     s["standing"][3, 2], s["phase"][3:, 2], s["front_contact"][3, 2] = True, 1, False
@@ -40,6 +41,7 @@ def test_standup_metrics_on_hand_made_records():
     assert sit["success_rate"] == pytest.approx(1 / 2)          # robot 0 of the two that stood
     assert sit["peak_vertical_speed_m_s"] == pytest.approx(0.8)  # max |vz| over t = 2..12
     assert sit["peak_knee_torque_Nm"] == pytest.approx(30.0)
+    assert sit["peak_front_wheel_force_N"] == pytest.approx(650.0)
 
 
 def test_walk_metrics_skip_the_first_second_and_split_by_direction():
