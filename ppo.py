@@ -10,7 +10,8 @@ Continuous Control Using Generalized Advantage Estimation" (GAE, Eq. 16).
 
 What is here, top to bottom:
   PPOConfig        settings, each default's source named (legged_gym = its PPO config
-                   for ANYmal C; rsl_rl = the PPO code legged_gym runs)
+                   for ANYmal C; rsl_rl = the PPO code legged_gym runs); SB3_STYLE, the
+                   changes that make it stable-baselines3's PPO
   plain functions  bootstrap_time_outs, compute_gae, normalize_advantages, surrogate_loss, value_loss,
                    gaussian_kl, adaptive_lr -- the math, callable alone by tests
   ObsNormalizer    running mean / std of raw observations (buffers, saved with the model)
@@ -112,6 +113,12 @@ class PPOConfig:
     """Adam's epsilon (PyTorch's default, rsl_rl; stable-baselines3: 1e-5)."""
     seed: int = 0
     """seeds network initialisation and PPO's own generator (convention here)."""
+
+
+# stable-baselines3's PPO where it differs from the defaults above (rsl_rl's, the paper lab's):
+# PPOConfig(**SB3_STYLE, ...) reproduces it on the MuJoCo tasks of tests/bench_ppo.py
+SB3_STYLE = dict(activation="tanh", orthogonal_init=True, clip_value_loss=False, advantage_norm="minibatch",
+                 adam_eps=1e-5, obs_norm_eps=1e-8, obs_clip=10.0)
 
 
 def check_ppo_config(cfg: PPOConfig) -> None:

@@ -19,9 +19,10 @@ normalised per mini-batch and V(terminal observation).
 
 Shell: python tests/bench_ppo.py [--tasks HalfCheetah-v5 Ant-v5] [--seeds 1 2 3]
            [--steps 1000000] [--algos ppo sb3] [--set FIELD=VALUE ...] [--jobs 2]
-           [--out results/bench_ppo] [--tag NAME]
+           [--out results/bench_ppo] [--tag NAME] [--sb3-style] [--report]
 --set changes one PPOConfig field of ppo.py's runs (an ablation); --tag names the result
-files of such a variant. One run is one subprocess on one thread; --jobs of them at once.
+files of such a variant; --sb3-style runs ppo.py with ppo.SB3_STYLE (stable-baselines3's
+choices), labelled so in the table. One run is one subprocess on one thread; --jobs of them at once.
 """
 from __future__ import annotations
 
@@ -44,6 +45,13 @@ MATCHED = dict(num_steps=NUM_STEPS, num_epochs=10, num_minibatches=NUM_ENVS * NU
                value_coef=0.5, entropy_coef=0.0, max_grad_norm=0.5, init_std=1.0,
                actor_hidden=(64, 64), critic_hidden=(64, 64), normalize_obs=True)
 LAST = 100_000                                 # the return is averaged over this many last steps
+
+
+def sb3_style() -> dict:
+    """ppo.SB3_STYLE of the repository; the parent process only (each run imports a copy)."""
+    sys.path.insert(0, str(ROOT))
+    from ppo import SB3_STYLE
+    return SB3_STYLE
 
 
 def copied_ppo():
@@ -140,6 +148,8 @@ def read_results(paths) -> list:
     results = [json.loads(Path(p).read_text()) for p in paths]
     for r in results:
         r["label"] = r["algo"] if r["algo"] == "sb3" or not r["set"] else "ppo:" + ",".join(r["set"])
+        if r["algo"] == "ppo" and dict(parse(item) for item in r["set"]) == sb3_style():
+            r["label"] = "ppo:SB3_STYLE"
     return results
 
 
@@ -166,6 +176,8 @@ def report(results: list, out: Path) -> str:
                     f"| {np.median([r['wall_s'] for r in runs]) / 60:.1f} min |")
         ax = axes[0, tasks.index(task)]
         for i, r in enumerate(runs):
+            if not r["episodes"]:                                       # too short to end an episode
+                continue
             steps, returns = np.array(r["episodes"]).T
             w = min(20, len(returns))                                   # a running mean of 20 episodes
             ax.plot(steps[w - 1:], np.convolve(returns, np.ones(w) / w, "valid"), color=f"C{colour % 10}",
@@ -186,6 +198,7 @@ def main() -> int:
     parser.add_argument("--algos", nargs="+", default=["ppo", "sb3"], choices=["ppo", "sb3"])
     parser.add_argument("--set", action="append", metavar="FIELD=VALUE", help="a PPOConfig field of ppo.py's runs")
     parser.add_argument("--tag", default=None, help="name of this ppo.py variant in the files and the table")
+    parser.add_argument("--sb3-style", action="store_true", help="ppo.py with ppo.SB3_STYLE (tag sb3_style)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=str(ROOT / "results" / "bench_ppo"))
     parser.add_argument("--report", action="store_true", help="only the table and curves of the result "
@@ -194,6 +207,10 @@ def main() -> int:
     args = parser.parse_args()
     if args.result:
         return one_run(args)
+    if args.sb3_style:
+        text = lambda v: v if isinstance(v, str) else json.dumps(v)       # noqa: E731  tanh, true, 1e-05
+        args.set = [f"{k}={text(v)}" for k, v in sb3_style().items()] + (args.set or [])
+        args.tag = args.tag or "sb3_style"
     out = Path(args.out)
     if args.report:
         results = read_results(sorted(out.glob("*.json")))

@@ -458,3 +458,12 @@ def test_state_dict_round_trip_resumes_exactly():
     for p_a, p_b in zip(original.actor_critic.state_dict().values(),
                         resumed.actor_critic.state_dict().values()):
         assert torch.equal(p_a, p_b)
+
+
+def test_sb3_style_names_real_fields_each_changed_from_its_default():
+    from dataclasses import fields
+    import ppo
+    defaults = {f.name: f.default for f in fields(PPOConfig)}
+    assert set(ppo.SB3_STYLE) <= set(defaults)
+    assert all(defaults[k] != v for k, v in ppo.SB3_STYLE.items()), ppo.SB3_STYLE
+    ppo.check_ppo_config(PPOConfig(**ppo.SB3_STYLE))                 # a runnable configuration
