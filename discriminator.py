@@ -23,9 +23,11 @@ Two choices that differ from a public AMP implementation (AMP_for_hardware), on 
     normalised data), and the normaliser is fed RAW descriptors (there it is fed
     already-normalised ones).
 
-One option beyond the paper, off by default: Gaussian "instance noise" on the normalised
+Two options beyond the paper, off by default: Gaussian "instance noise" on the normalised
 descriptors while D trains (DiscConfig.input_noise), which keeps D graded when the data
-hold some columns still that a policy cannot (multiamp.py's presets use it).
+hold some columns still that a policy cannot (multiamp.py's presets use it); and that noise
+adapted per style to hold each D's accuracy at a target (DiscConfig.adaptive_noise), the
+balance between policy and discriminators that the paper's Remarks call vital.
 
 Left out: the BCE loss of the original AMP, logit regularisation, several frames per
 descriptor (always two), preloading M^i into a buffer (M^i arrives through a sampler),
@@ -91,6 +93,18 @@ class DiscConfig:
     while D is trained (never when it scores the policy). 0: the paper. Noise blurs tiny
     differences a discriminator could otherwise separate perfectly (for example legs held
     still in the data against any exploration noise), so D stays graded instead of flat."""
+    adaptive_noise: bool = False
+    """True: each D's instance noise starts at input_noise and, after every update(), moves
+    by noise_step towards holding that D's accuracy at noise_target (up when D tells the
+    sources apart too well, down when it cannot), as adaptive discriminator augmentation
+    does for GANs (Karras et al. 2020). False: input_noise throughout."""
+    noise_target: float = 0.8
+    """Accuracy the adaptive noise holds (chosen: with a fixed noise of 1.0 every D of the
+    `paper` run sat at 0.97-1.00 from iteration 50 on, its style reward nearly flat)."""
+    noise_step: float = 0.05
+    """Change of the adaptive noise per update() (chosen: 1.0 -> 3.0 in 40 iterations)."""
+    noise_max: float = 10.0
+    """Upper bound of the adaptive noise: the normalised inputs are clipped at +-10 anyway."""
 
 
 def check_disc_config(cfg: DiscConfig) -> None:
@@ -99,7 +113,8 @@ def check_disc_config(cfg: DiscConfig) -> None:
     rules += [(name, lambda v: v > 0, "> 0") for name in ("learning_rate", "normalizer_clip",
                                                           "normalizer_eps")]
     rules += [(name, lambda v: v >= 0, ">= 0") for name in ("weight_decay", "head_weight_decay", "w_gp",
-              "style_weight", "n_updates", "input_noise")]
+              "style_weight", "n_updates", "input_noise", "noise_step", "noise_max")]
+    rules += [("noise_target", lambda v: 0.5 < v < 1.0, "in (0.5, 1): 0.5 is chance, 1 perfect")]
     rules += [("reward", lambda v: v in ("amp_log", "lsgan"), "'amp_log' or 'lsgan'"),
               ("hidden", lambda v: len(v) > 0 and all(isinstance(w, int) and w >= 1 for w in v),
                "widths >= 1"),
@@ -313,6 +328,7 @@ class MultiStyleDiscriminators:
             self.discs.append(disc)
             self.optimizers.append(opt)
             self.buffers.append(buf)
+        self.noise = [cfg.input_noise] * len(style_names)  # each D's instance noise, now
 
     def _rows(self, i: int, style: torch.Tensor, switched: torch.Tensor) -> torch.Tensor:
         # steps that belong to style i; a switch step spans two styles and belongs to none
@@ -372,7 +388,7 @@ class MultiStyleDiscriminators:
                 # step, so the very first step already sees sensibly scaled inputs
                 disc.normalizer.update(torch.cat([d_data, d_policy]))  # (2K, 2P)
                 # update D^d according to Eq. 1
-                loss, diag = discriminator_loss(disc, d_data, d_policy, cfg.w_gp, cfg.input_noise)
+                loss, diag = discriminator_loss(disc, d_data, d_policy, cfg.w_gp, self.noise[i])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -382,7 +398,24 @@ class MultiStyleDiscriminators:
                 with torch.no_grad():
                     r = cfg.style_weight * style_reward(disc(d_policy), cfg.reward).mean().item()
                 sums[f"style/{name}/reward"] = sums.get(f"style/{name}/reward", 0.0) + r
-        return {key: value / cfg.n_updates for key, value in sums.items()}
+        out = {key: value / cfg.n_updates for key, value in sums.items()}
+        if cfg.adaptive_noise:
+            out.update(self.adapt_noise(out))
+        return out
+
+    def adapt_noise(self, diag: dict[str, float]) -> dict[str, float]:
+        """After an update: each D's noise one noise_step up if its mean accuracy of the
+        passes was above noise_target, one down if below, inside [0, noise_max]. Returns
+        disc/<name>/noise, the noise the next update will use."""
+        cfg, out = self.cfg, {}
+        for i, name in enumerate(self.names):
+            accuracy = diag.get(f"disc/{name}/accuracy")
+            if accuracy is None:                     # data-free, or its buffer still empty
+                continue
+            step = cfg.noise_step * ((accuracy > cfg.noise_target) - (accuracy < cfg.noise_target))
+            self.noise[i] = min(max(self.noise[i] + step, 0.0), cfg.noise_max)
+            out[f"disc/{name}/noise"] = self.noise[i]
+        return out
 
     def num_parameters(self) -> int:
         return sum(p.numel() for disc in self.discs if disc is not None for p in disc.parameters())
@@ -398,11 +431,13 @@ class MultiStyleDiscriminators:
             # after a reload picks the same rows as before it
             styles[name] = {"disc": disc.state_dict(), "optimizer": opt.state_dict(),
                             "buffer": buf.data[:buf.size].clone(), "buffer_next": buf.next}
-        return {"names": list(self.names), "has_data": list(self.has_data), "styles": styles}
+        return {"names": list(self.names), "has_data": list(self.has_data), "styles": styles,
+                "noise": list(self.noise)}
 
     def load_state_dict(self, state: dict) -> None:
         assert state["names"] == self.names and state["has_data"] == self.has_data, \
             "checkpoint was written for other styles"
+        self.noise = list(state.get("noise", self.noise))   # older checkpoints: input_noise
         for name, disc, opt, buf in zip(self.names, self.discs, self.optimizers, self.buffers):
             if disc is None:
                 continue

@@ -9,7 +9,7 @@ import math
 import pytest
 import torch
 
-from discriminator import (DiscConfig, MultiStyleDiscriminators, StyleDiscriminator,
+from discriminator import (DiscConfig, MultiStyleDiscriminators, StyleDiscriminator, check_disc_config,
                            TransitionBuffer, descriptor, discriminator_loss,
                            gradient_penalty, style_reward)
 
@@ -347,3 +347,35 @@ def test_state_dict_round_trip_gives_identical_rewards_and_updates():
     assert stats_a == stats_b
     torch.testing.assert_close(b.reward(phi, phi_next, style, no_switch(N)),
                                a.reward(phi, phi_next, style, no_switch(N)), rtol=0, atol=0)
+
+
+# --------------------------------------------------------------------------- adaptive noise
+def test_adaptive_noise_rises_for_a_d_too_strong_and_falls_for_one_too_weak():
+    P, N = 4, 512
+    cfg = DiscConfig(hidden=(32, 16), batch_size=64, n_updates=5, input_noise=0.5, learning_rate=1e-2,
+                     adaptive_noise=True, noise_target=0.8, noise_step=0.1)
+    torch.manual_seed(0)
+    walk = torch.zeros(N, dtype=torch.long)
+    # too strong: the policy's transitions sit 5 std away from the data's, accuracy ~1
+    strong = MultiStyleDiscriminators(["walk"], [gaussian_sampler(P, seed=1)], P, cfg)
+    policy = gaussian_sampler(P, mean=5.0, seed=2)(N)
+    strong.store(*policy, walk, no_switch(N))
+    logs = [strong.update()["disc/walk/noise"] for _ in range(5)]
+    # once the fresh D has learned (two updates), +0.1 per update
+    assert [b - a for a, b in zip(logs[1:], logs[2:])] == pytest.approx([0.1, 0.1, 0.1])
+    # too weak: both sources are the same distribution, accuracy ~0.5 < 0.8
+    weak = MultiStyleDiscriminators(["walk"], [gaussian_sampler(P, seed=3)], P, cfg)
+    weak.store(*gaussian_sampler(P, seed=4)(N), walk, no_switch(N))
+    logs = [weak.update()["disc/walk/noise"] for _ in range(7)]
+    assert logs == pytest.approx([0.4, 0.3, 0.2, 0.1, 0.0, 0.0, 0.0])   # and never below 0
+    # off: the noise stays input_noise and is not logged
+    fixed = MultiStyleDiscriminators(["walk"], [gaussian_sampler(P, seed=1)], P,
+                                     DiscConfig(hidden=(32, 16), batch_size=64, n_updates=5, input_noise=0.5))
+    fixed.store(*policy, walk, no_switch(N))
+    assert "disc/walk/noise" not in fixed.update() and fixed.noise == [0.5]
+    # a resumed run continues from the adapted noise
+    resumed = MultiStyleDiscriminators(["walk"], [gaussian_sampler(P, seed=1)], P, cfg)
+    resumed.load_state_dict(strong.state_dict())
+    assert resumed.noise == strong.noise
+    with pytest.raises(ValueError, match="noise_target=0.5"):
+        check_disc_config(DiscConfig(noise_target=0.5))
