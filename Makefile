@@ -54,7 +54,7 @@ teachers: $(STAMP)  ## train the walk and stand-up teachers (runs/) and ship the
 	$(PY) multiamp.py train --preset standup_teacher --run-name standup_teacher $(ARGS)
 	$(PY) data/generate.py ship
 
-data: $(STAMP)  ## regenerate the motion clips in data/ (ARGS=--from-teachers: walk and stand-up from data/policies/)
+data: $(STAMP)  ## regenerate the motion clips in data/ from the teachers in data/policies/ and the duck optimisation
 	$(PY) data/generate.py $(ARGS)
 
 clean:  ## remove the virtual environment and caches (keeps runs/)

@@ -130,14 +130,15 @@ PRESETS = {
                      "set": {"task_weights": ((1.0, 0.0, 0.0), "walking only"),
                              "clips": ({}, "data-free: the task reward alone (Table I)"),
                              "standup_rsi": (0.0, "no stand-up robots"),
-                             "env.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s")}},
+                             "env.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
+                             "iterations": (500, "D21: its recordings follow 27 of 30 commands by 200")}},
     "standup_teacher": {"base": "all", "about": "the stand-up task alone, data-free: records data/standup.json",
                         "set": {"task_weights": ((0.0, 0.0, 1.0), "the stand-up only"),
                                 "clips": ({}, "data-free: the task reward alone (Sec. III-B)"),
                                 "standup_rsi": (0.0, "no start from any clip"),
                                 "env.walk_prefix_s": ((0.0, 0.0), "no walking first"),
                                 "env.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
-                                "iterations": (800, "D21: stands up by then")}},
+                                "iterations": (500, "D21: stands up by then; by 800 only with a wobble")}},
     # the other five configurations of Sec. III; styles of absent tasks have no data
     "standup_only": {"base": "all", "about": "Sec. III: the stand-up alone", "set": {
         "task_weights": ((0.0, 0.0, 1.0), "Sec. III"), "clips": ({"sit": SIT_CLIPS}, "its styles"),

@@ -3,29 +3,27 @@
 Paper: Vollenweider et al., "Advanced Skills through Multiple Adversarial Motion Priors in
 Reinforcement Learning" (arXiv:2203.14912). Sec. III names one source per prior; each one
 is followed here with what this project has, so the clips fit the robot that learns from them:
-  - walk (Sec. III: "another RL controller"): a hand-written wheeled driving controller,
-    replayed in env_aow.py and recorded at 50 Hz, one file per commanded velocity; with
-    --from-teachers the walk teacher instead (preset walk_teacher: the walk task alone, no
-    style data), at a grid of commands that includes turning, clips off their command left out;
+  - walk (Sec. III: "another RL controller"): the walk teacher (preset walk_teacher: the walk
+    task alone, no style data), driven in env_aow.py at a grid of commands that includes
+    turning and recorded at 50 Hz, one file per command, clips off their command left out;
   - duck (Sec. III: "trajectory optimisation, tracked by MPC"): knots of the base height and
     the wheel placements optimised on a kinematic leg model (numpy, finite-difference
     gradients, Adam), then tracked in env_aow.py by joint PD + static gravity feed-forward +
     wheel feedback, and recorded;
   - stand-up / sit-down (Sec. III-B: the reversed stand-up recording of a data-free policy):
-    by default a kinematic stand-up (pitch about the hind wheels, joints interpolated,
-    velocities by finite differences) stands in; --from-teachers records the stand-up teacher
-    (preset standup_teacher: data-free, no reference-state init) from rest until it has stood,
-    refused if it falls or kneels. sitdown = motion_data.reverse(standup).
+    the stand-up teacher (preset standup_teacher: data-free, no reference-state init)
+    recorded from rest until it has stood, refused if it falls or kneels;
+    sitdown = motion_data.reverse(standup).
 The teachers live in data/policies/<name>/ (TorchScript actor, policy.json): `make teachers`
 trains them and `generate.py ship` copies them there from runs/.
 Each clip also gets a strip of five frames rendered headless (data/strips/).
 
-Shell: python data/generate.py [all|walk|duck|standup|strips|ship] [--from-teachers [--teacher-noise]]
+Shell: python data/generate.py [all|walk|duck|standup|strips|ship]
 
-Left out: an MPC (the tracking law is a fixed-gain controller), stepping gaits (turning is
-discussed in data/README.md), uneven ground (the env's ground is a plane).
+Left out: an MPC (the duck's tracking law is a fixed-gain controller), uneven ground (the
+env's ground is a plane).
 Imports: numpy, pybullet, matplotlib (PNG writing), the standard library and the project's
-motion_data and env_aow (which bring torch); the teachers add evaluate.
+motion_data, env_aow (which brings torch) and evaluate (the teachers' policies).
 
 Dimensions: F frames, C = 57 frame columns, J = 16 joints, L = 12 leg joints, n robots,
 K optimisation knots, M dense time samples of the optimisation.
@@ -39,7 +37,7 @@ import shutil
 import sys
 import time
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -61,31 +59,23 @@ class GenSettings:
     """How the clips are made; each default names its source."""
     dt: float = 0.02
     """recording step (s): one policy step of env_aow.py (legged_gym 0.005 x 4)."""
-    walk_commands: tuple = ((-0.8, 0.0), (-0.4, 0.0), (0.0, 0.0), (0.4, 0.0), (0.8, 0.0), (1.0, 0.0))
-    """(vx m/s, yaw rad/s) of the walk clips: forward and backward speeds within the env's
-    cmd_vx range (-1, 1) plus standing still (chosen). No yaw: skid steering fails on this
-    robot (measured here, see data/README.md)."""
     walk_settle_s: float = 2.5
-    """s driven before recording: the ramp (at most 1 s) plus 1.5 s for the start-up sway
-    to decay (chosen; the recorded sway is +-0.014 to +-0.040 m/s, measured here)."""
+    """s driven before recording, from rest: the start-up transient (chosen)."""
     walk_record_s: float = 4.0
     """s recorded per walk clip (chosen: a few seconds each)."""
     teacher_walk_commands: tuple = tuple((vx, yaw) for vx in (-0.8, -0.4, 0.0, 0.4, 0.8, 1.0)
                                          for yaw in (-0.8, -0.4, 0.0, 0.4, 0.8))
-    """(vx m/s, yaw rad/s) recorded from the walk teacher (--from-teachers): forward, backward
-    and standing still crossed with turning both ways, inside the env's command ranges (chosen)."""
+    """(vx m/s, yaw rad/s) recorded from the walk teacher: forward, backward and standing
+    still crossed with turning both ways, inside the env's command ranges (chosen)."""
     walk_tol_vx: float = 0.1
     """m/s, largest |mean base vx - command| of a kept teacher clip (chosen: half the walk
     target's 0.2)."""
     walk_tol_yaw: float = 0.1
     """rad/s, largest |mean yaw rate - command| of a kept teacher clip (chosen, as walk_tol_vx)."""
-    teacher_noise: bool = False
-    """True (--teacher-noise): the teachers' actions sampled with their learned std (policy.json
-    action_std), seeded, as in their training; False: the mean action. The shipped policy
-    turns only with its noise (EXPERIMENTS.md, action-noise)."""
-    accel: float = 1.0
-    """m/s^2 ramp of the commanded speed: a step makes the trunk pitch (measured here: a
-    step to 0.8 m/s, legs held by the integral alone, ended in a fall within 1 s)."""
+    noisy_teachers: tuple = ("walk_teacher",)
+    """teachers whose actions are sampled with their learned std (policy.json action_std), as
+    in their training, seeded per recording; the others act by their mean. The walker turns
+    only with its noise: a turn is a skid of the wheels (EXPERIMENTS.md, action-noise)."""
     leg_ki: float = 1.0
     """1/s, integral gain on leg-joint errors, added to the targets: removes the residual
     sag the static feed-forward misses (chosen low: 4 /s without the damping terms below
@@ -114,17 +104,13 @@ class GenSettings:
     """Adam iterations (measured here: the cost falls from 5.9e4 to its best, 5.5, at
     iteration 23, which `optimise` keeps; the later iterates overshoot and stay at 7.3-7.7.
     Each takes 2 x 36 + 1 cost evaluations, about 50 ms on one core)."""
-    standup_s: float = 2.0
-    """s from four wheels to vertical (chosen; the paper's stand-ups take 1-2 s)."""
     standup_hold_s: float = 0.4
-    """s held still before and after the stand-up (chosen)."""
+    """s the stand-up teacher must have stood on its hind wheels when the recording ends (chosen)."""
     standup_max_s: float = 10.0
     """s the stand-up teacher is given to stand (chosen)."""
     leg_vel_limit: float = 7.5
     """rad/s, velocity limit of the leg joints in robot/aow.urdf: a teacher recording faster
-    than that is refused (the simulator does not enforce it)."""
-    stand_reach: float = 0.55
-    """m hip-to-wheel distance of the hind legs standing (max 0.634 straight; chosen)."""
+    than that is refused (Bullet holds it only where env.leg_speed_cap says so: D22)."""
 
 
 S = GenSettings()
@@ -293,20 +279,25 @@ class RecordError(RuntimeError):
     """A teacher that is missing, falls, kneels or cannot do what a clip asks."""
 
 
-def load_teacher(name: str, s: GenSettings = S):
-    """(act: raw obs -> action, the teacher run's settings) of data/policies/<name>/: the mean
-    action, or with s.teacher_noise one sampled with the teacher's own std (seed 0)."""
+def load_teacher(name: str):
+    """(act: raw obs -> mean action, the teacher run's settings, its action std (A,)) of
+    data/policies/<name>/."""
     import evaluate
     path = TEACHERS / name / "policy.pt"
     if not path.is_file():
         raise RecordError(f"{path}: no such teacher; `make teachers` trains and ships it")
     act, config, _ = evaluate.load_policy(path)
-    if not s.teacher_noise:
-        return act, config
     std = json.loads(path.with_name("policy.json").read_text()).get("action_std")
     if std is None:
-        raise RecordError(f"{path.with_name('policy.json')}: no action_std to sample with; ship it again")
-    return evaluate.with_noise(act, std, seed=0), config
+        raise RecordError(f"{path.with_name('policy.json')}: no action_std; ship the teacher again")
+    return act, config, std
+
+
+def teacher_act(act, std, name: str, seed: int, s: GenSettings = S):
+    """The teacher's mean action, or for s.noisy_teachers one sampled with its std from a
+    generator seeded for this one recording (so each clip regenerates alone)."""
+    import evaluate
+    return evaluate.with_noise(act, std, seed) if name in s.noisy_teachers else act
 
 
 def teacher_env(config: dict, task: int, **overrides):
@@ -341,30 +332,6 @@ def walk_name(vx: float, yaw: float) -> str:
     return f"walk_vx{vx:+.1f}_yaw{yaw:+.1f}.json"
 
 
-def record_walk(s: GenSettings = S) -> list:
-    """One clip per command, all robots in one world. -> list of (Clip, command)"""
-    cmds = np.array(s.walk_commands, dtype=np.float64)                    # (n, 2)
-    n = len(cmds)
-    env = make_env(env_aow.TASK_WALK, n)
-    env.reset()
-    ctl = Tracker(n, env.cfg, s)
-    q_ref = np.tile(Q0, (n, 1))
-    settle, record = int(round(s.walk_settle_s / s.dt)), int(round(s.walk_record_s / s.dt))
-    frames = []
-    for k in range(settle + record + 1):
-        # ramped command: v(t) = clip(a t, -|vx|, |vx|) sign(vx)
-        ramp = np.clip(s.accel * k * s.dt / np.maximum(np.abs(cmds[:, 0]), 1e-9), 0, 1)
-        f = env.frames()
-        if k >= settle:
-            frames.append(f)
-        dones, _ = step_env(env, ctl.actions(f, q_ref, cmds[:, 0] * ramp, cmds[:, 1] * ramp))
-        if dones.any():
-            raise RuntimeError(f"walk: robots {np.flatnonzero(dones)} fell at step {k}")
-    env.close()
-    frames = np.stack(frames, 1)                                          # (n, F, C)
-    return [(md.Clip(walk_name(*c), frames[i], s.dt, "Clamp"), tuple(c)) for i, c in enumerate(cmds)]
-
-
 def too_fast(frames: np.ndarray, s: GenSettings = S):
     """The first leg joint above s.leg_vel_limit: (frame, joint name, rad/s), or None."""
     qd = np.abs(frames[:, md.FRAME_SLICES["joint_vel"]][:, md.LEG_JOINTS])          # (F, L)
@@ -374,16 +341,18 @@ def too_fast(frames: np.ndarray, s: GenSettings = S):
     return int(k), md.JOINT_NAMES[md.LEG_JOINTS[j]], float(qd[k, j])
 
 
-def record_walk_teacher(act, config, s: GenSettings = S):
-    """One recording per (vx, yaw) of s.teacher_walk_commands after s.walk_settle_s of driving.
-    -> kept [(Clip, (vx, yaw))], left out [((vx, yaw), why)]"""
+def record_walk_teacher(act, config, std, s: GenSettings = S):
+    """One recording per (vx, yaw) of s.teacher_walk_commands after s.walk_settle_s of driving,
+    each with a noise seed of its own command. -> kept [(Clip, (vx, yaw))], left out [((vx, yaw), why)]"""
     settle, record = int(round(s.walk_settle_s / s.dt)), int(round(s.walk_record_s / s.dt))
     kept, left_out = [], []
     for vx, yaw in s.teacher_walk_commands:
         env = teacher_env(config, env_aow.TASK_WALK, cmd_vx=(vx, vx), cmd_vy=(0.0, 0.0), cmd_yaw=(yaw, yaw),
                           episode_s=s.walk_settle_s + s.walk_record_s + 1.0)
         try:
-            frames, _, fell = drive(act, env, settle + record, keep_from=settle)
+            seed = int(round(100 * (vx + 10))) * 10_000 + int(round(100 * (yaw + 10)))   # the command's own
+            frames, _, fell = drive(teacher_act(act, std, "walk_teacher", seed, s), env, settle + record,
+                                    keep_from=settle)
         finally:
             env.close()
         if fell is not None:
@@ -400,16 +369,13 @@ def record_walk_teacher(act, config, s: GenSettings = S):
     return kept, left_out
 
 
-def make_walk(s: GenSettings = S, from_teacher: bool = False) -> list:
-    """Record and write data/walk_*.json (earlier walk files are removed first): the driving
-    controller, or the walk teacher of data/policies/ (clips off their command left out)."""
-    if from_teacher:
-        recorded, left_out = record_walk_teacher(*load_teacher("walk_teacher", s), s)
-        if not recorded:
-            raise RecordError(f"walk: no command was followed within +-{s.walk_tol_vx} m/s, "
-                              f"+-{s.walk_tol_yaw} rad/s: {left_out}")
-    else:
-        recorded, left_out = record_walk(s), []
+def make_walk(s: GenSettings = S) -> list:
+    """Record the walk teacher of data/policies/ and write data/walk_*.json (earlier walk files
+    are removed first; clips off their command are left out and said)."""
+    recorded, left_out = record_walk_teacher(*load_teacher("walk_teacher"), s)
+    if not recorded:
+        raise RecordError(f"walk: no command was followed within +-{s.walk_tol_vx} m/s, "
+                          f"+-{s.walk_tol_yaw} rad/s: {left_out}")
     for old in DATA.glob("walk_*.json"):
         old.unlink()
     paths = []
@@ -587,59 +553,9 @@ def make_duck(s: GenSettings = S):
 
 
 # =========================================================================================
-# Stand-up: a kinematic stand-in (pitch about the hind wheels), or a trained policy's recording
+# Stand-up: the stand-up teacher's recording; the sit-down is its reversal
 # =========================================================================================
-def min_jerk(u):
-    """s(u) = 10 u^3 - 15 u^4 + 6 u^5 on [0, 1]: zero velocity and acceleration at both ends."""
-    u = np.clip(u, 0.0, 1.0)
-    return u**3 * (10 - 15 * u + 6 * u**2)
-
-
-def quat_pitch(theta):
-    """xyzw quaternions of rotations by theta about the base y axis. (F,) -> (F, 4)"""
-    z = np.zeros_like(theta)
-    return np.stack([z, np.sin(theta / 2), z, np.cos(theta / 2)], -1)
-
-
-def frames_from_poses(pos, quat, q, dt) -> np.ndarray:
-    """Frames from positions only: wheel centres by forward kinematics, every velocity by
-    motion_data.finite_difference_velocities, so velocities and positions agree. (F, C)"""
-    f, sl = np.zeros((len(pos), md.FRAME_DIM)), md.FRAME_SLICES
-    f[:, sl["root_pos"]], f[:, sl["root_quat"]], f[:, sl["joint_pos"]] = pos, quat, q
-    f[:, sl["wheel_pos_b"]] = wheel_positions_b(q)
-    for key, v in md.finite_difference_velocities(md.Clip("poses", f, dt, "Clamp")).items():
-        f[:, sl[key]] = v
-    return f
-
-
-def kinematic_standup(s: GenSettings = S) -> md.Clip:
-    """Four wheels -> standing on the hind wheels, trunk vertical, hind legs under it.
-
-    Progress u(t) = min_jerk((t - hold) / standup_s) drives the pitch theta = -u pi/2 (nose up)
-    and the hind legs, interpolated in joint space from q0 to the standing pose (wheel
-    stand_reach behind the HFE joint on the base x axis, so it ends under the trunk). The
-    front legs keep q0. The hind wheel centres stay where they started, c = (x_c, +-y, r):
-      p_base = c - R_y(theta) w_b(q)     (w_b: the hind wheel centre in the base frame)
-    and they do not slip: their angle in the world, theta + q_HFE + q_KFE + q_WHEEL, is kept."""
-    F = int(round((s.standup_s + 2 * s.standup_hold_s) / s.dt)) + 1
-    t = np.arange(F) * s.dt
-    u = min_jerk((t - s.standup_hold_s) / s.standup_s)                 # (F,)
-    theta = -0.5 * np.pi * u
-    hfe_s, kfe_s, _ = leg_ik("LH", np.array(-s.stand_reach), np.array(0.0))
-    q = np.tile(Q0, (F, 1))                                            # (F, J)
-    for l in (2, 3):                                                   # LH, RH
-        q[:, 4 * l + 1] = Q0[4 * l + 1] + u * (hfe_s - Q0[4 * l + 1])
-        q[:, 4 * l + 2] = Q0[4 * l + 2] + u * (kfe_s - Q0[4 * l + 2])
-        q[:, 4 * l + 3] = -(theta + q[:, 4 * l + 1] + q[:, 4 * l + 2]) + (Q0[4 * l + 1] + Q0[4 * l + 2])
-    w = wheel_positions_b(q).reshape(F, 4, 3)[:, 2]                    # (F, 3) LH wheel, base frame
-    c = np.array([w[0, 0], w[0, 1], WHEEL_RADIUS])                     # where it starts (base at x 0)
-    rot = _ry(theta)                                                   # (F, 3, 3)
-    pos = c - np.einsum("fij,fj->fi", rot, w)
-    pos[:, 1] = 0.0                                                    # left and right mirror
-    return md.Clip("standup.json", frames_from_poses(pos, quat_pitch(theta), q, s.dt), s.dt, "Clamp")
-
-
-def record_standup(act, config, s: GenSettings = S) -> md.Clip:
+def record_standup(act, config, std, s: GenSettings = S) -> md.Clip:
     """From rest on four wheels until the robot has stood on its hind wheels for
     s.standup_hold_s, one recording; RecordError if it falls, kneels (a thigh or shank on
     the ground) or does not stand within s.standup_max_s."""
@@ -648,7 +564,7 @@ def record_standup(act, config, s: GenSettings = S) -> md.Clip:
                       nav_yaw=(0.0, 0.0), sit_time_s=(s.standup_max_s + 1.0,) * 2,
                       episode_s=s.standup_max_s + 2.0 + config["env"]["sit_buffer_s"])
     try:
-        frames, rec, fell = drive(act, env, steps)
+        frames, rec, fell = drive(teacher_act(act, std, "standup_teacher", 0, s), env, steps)
     finally:
         env.close()
     if fell is not None:
@@ -668,16 +584,17 @@ def record_standup(act, config, s: GenSettings = S) -> md.Clip:
     return md.Clip("standup.json", frames[:end + 1], s.dt, "Clamp")
 
 
-def make_standup(s: GenSettings = S, from_teacher: bool = False):
-    """data/standup.json and data/sitdown.json = motion_data.reverse(standup)."""
-    clip = record_standup(*load_teacher("standup_teacher", s), s) if from_teacher else kinematic_standup(s)
+def make_standup(s: GenSettings = S):
+    """data/standup.json, recorded from the stand-up teacher, and data/sitdown.json =
+    motion_data.reverse(standup)."""
+    clip = record_standup(*load_teacher("standup_teacher"), s)
     md.save_clip(clip, DATA / "standup.json")
     sit = md.reverse(md.load_clip(DATA / "standup.json"))
     sit.name = "sitdown.json"
     md.save_clip(sit, DATA / "sitdown.json")
     f = clip.frames
     w = f[:, 2:3] + np.einsum("fij,fkj->fki", rot_matrix(f[:, 3:7]), f[:, 45:57].reshape(-1, 4, 3))[..., 2]
-    print(f"standup ({'the stand-up teacher' if from_teacher else 'kinematic stand-in'}): {clip.num_frames} frames, "
+    print(f"standup (the stand-up teacher): {clip.num_frames} frames, "
           f"base height {f[0, 2]:.3f} -> {f[-1, 2]:.3f} m, lowest front wheel centre {w[:, :2].min():.3f} m; "
           f"sitdown = its reversal")
 
@@ -754,22 +671,17 @@ def main(argv=None) -> int:
     parser.add_argument("what", nargs="?", default="all",
                         choices=("all", "walk", "duck", "standup", "strips", "ship"),
                         help="ship: copy the trained teachers of runs/ into data/policies/")
-    parser.add_argument("--from-teachers", action="store_true",
-                        help="walk and standup: record the teachers of data/policies/ (`make teachers`)")
-    parser.add_argument("--teacher-noise", action="store_true",
-                        help="with --from-teachers: sample the teachers' actions with their own std")
     args = parser.parse_args(argv)
-    s = replace(S, teacher_noise=args.teacher_noise)
     t0 = time.perf_counter()
     try:
         if args.what == "ship":
             ship_teachers()
         if args.what in ("all", "walk"):
-            make_walk(s, from_teacher=args.from_teachers)
+            make_walk()
         if args.what in ("all", "duck"):
             make_duck()
         if args.what in ("all", "standup"):
-            make_standup(s, from_teacher=args.from_teachers)
+            make_standup()
         if args.what in ("all", "strips"):
             make_strips()
     except RecordError as err:

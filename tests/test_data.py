@@ -23,6 +23,15 @@ import motion_data as md  # noqa: E402
 
 DATA, URDF = ROOT / "data", ROOT / "robot" / "aow.urdf"
 WALKS = sorted(DATA.glob("walk_*.json"))
+
+
+def command_of(path) -> tuple:
+    """(vx, yaw) of a walk clip from its name, walk_vx+0.4_yaw-0.8.json."""
+    vx, yaw = path.stem.split("_vx")[1].split("_yaw")
+    return float(vx), float(yaw)
+
+
+TURNING = [command_of(p) for p in WALKS if command_of(p)[1] != 0]
 CLIPS = WALKS + [DATA / n for n in ("duck.json", "standup.json", "sitdown.json")]
 WHEEL_LINKS = {3, 7, 11, 15}                 # the wheel joints' child links = joint indices
 WHEEL_RADIUS = 0.1                           # robot/aow.urdf collision sphere
@@ -148,14 +157,14 @@ def test_driving_clips_are_upright_with_the_wheels_on_the_ground(path):
     assert np.abs(wheel_heights(f) - WHEEL_RADIUS).max() < 0.005
 
 
-def test_walk_clips_drive_at_their_command_and_nominal_height(nominal_height):
-    # nominal_height: 0.100 + 0.5396 = 0.640 m by pybullet (HFE-KFE-wheel chain of the default pose)
+def test_walk_clips_follow_their_command_and_the_turning_ones_turn():
+    assert len(TURNING) >= 12, "the teacher turns at half of the turning commands at least"
     for path in WALKS:
-        f = md.load_clip(path).frames
-        vx = float(path.stem.split("_vx")[1].split("_")[0])
-        assert np.abs(f[:, 2] - nominal_height).max() < 0.02, path.name
-        # the driving controller holds the command to 3 % (measured: 1.8 % at 1.0 m/s)
-        assert f[:, 23].mean() == pytest.approx(vx, abs=0.03 * max(abs(vx), 1.0)), path.name
+        f, (vx, yaw) = md.load_clip(path).frames, command_of(path)
+        # the recorder's tolerances: mean base vx within 0.1 m/s, mean yaw rate within 0.1 rad/s
+        assert abs(f[:, 23].mean() - vx) <= gen.S.walk_tol_vx, path.name
+        assert abs(f[:, 28].mean() - yaw) <= gen.S.walk_tol_yaw, path.name
+        assert 0.4 < f[:, 2].min() and f[:, 2].max() < 0.7, path.name        # on its wheels
 
 
 def test_duck_passes_below_the_table_and_is_nominal_at_both_ends(nominal_height):
@@ -325,22 +334,18 @@ def test_duck_optimisation_short_run_clears_the_table():
     assert (h[prob.over] + TRUNK_TOP).max() < prob.table[2]
 
 
-def test_kinematic_standup_regenerates_the_committed_file():
-    assert np.allclose(gen.kinematic_standup().frames, clip("standup.json").frames, atol=1e-12, rtol=0)
-
-
 @pytest.mark.slow
-def test_walk_recording_regenerates_the_start_of_the_committed_files():
-    # Same controller, 6 frames recorded after the 2.5 s run-up. Against the simulator the
-    # clips were made with the frames come back bit for bit; a refactor of env_aow.py that
-    # reorders Bullet calls moved them by up to 0.006 (measured), and so did nothing that
-    # matters for these clips (ground friction 0.8: 0.002, the wheels do not slip). Changed
-    # dynamics do matter and move them further: kd 2 -> 2.5 by 0.05, kp 80 -> 70 by 0.98
-    # (measured). 0.02 tells the two apart: fail = the clips need `make data`.
-    s = gen.GenSettings(walk_record_s=0.1)
-    for c, (vx, yaw) in gen.record_walk(s):
-        committed = md.load_clip(DATA / gen.walk_name(vx, yaw)).frames
-        assert np.abs(c.frames - committed[:c.num_frames]).max() < 0.02, c.name
+def test_the_shipped_teachers_regenerate_the_committed_clips():
+    # Deterministic end to end: the same TorchScript teacher, env and noise seed give the
+    # committed frames back bit for bit (JSON keeps doubles exactly); a change to the env's
+    # dynamics or to a teacher shows here first. The stand-up whole, one turning walk clip
+    # for its first 0.1 s after the run-up.
+    s = gen.GenSettings(walk_record_s=0.1, teacher_walk_commands=(TURNING[0],))
+    (c, _), = gen.record_walk_teacher(*gen.load_teacher("walk_teacher"), s)[0]
+    committed = clip(gen.walk_name(*TURNING[0])).frames
+    assert np.array_equal(c.frames, committed[:c.num_frames]), c.name
+    assert np.array_equal(gen.record_standup(*gen.load_teacher("standup_teacher")).frames,
+                          clip("standup.json").frames)
 
 
 # ---------------------------------------------------------------------------------------
@@ -361,11 +366,12 @@ def untrained_teacher(preset: str):
 
 
 def test_teacher_recorder_refuses_an_untrained_policy():
+    std = [0.5] * 16                                          # the presets' initial action std
     act, config = untrained_teacher("standup_teacher")
     with pytest.raises(gen.RecordError, match="stand-up teacher: (the robot fell|did not stand|a thigh)"):
-        gen.record_standup(act, config, gen.GenSettings(standup_max_s=3.0))
+        gen.record_standup(act, config, std, gen.GenSettings(standup_max_s=3.0))
     act, config = untrained_teacher("walk_teacher")
-    kept, left_out = gen.record_walk_teacher(act, config, gen.GenSettings(
+    kept, left_out = gen.record_walk_teacher(act, config, std, gen.GenSettings(
         teacher_walk_commands=((0.8, 0.4),), walk_settle_s=1.0, walk_record_s=1.0))
     assert kept == [] and left_out[0][0] == (0.8, 0.4)
     assert left_out[0][1].startswith(("fell at", "drove vx"))
@@ -390,15 +396,19 @@ def test_teacher_noise_samples_with_the_shipped_std(tmp_path, monkeypatch):
     about = {"iteration": 1, "config": {}}
     (tmp_path / "t" / "policy.json").write_text(json.dumps(about))
     monkeypatch.setattr(gen, "TEACHERS", tmp_path)
-    noisy = gen.GenSettings(teacher_noise=True)
-    assert gen.load_teacher("t")[0](torch.ones(5, 63)).abs().max() == 0      # the mean action
     with pytest.raises(gen.RecordError, match="t/policy.json: no action_std"):
-        gen.load_teacher("t", noisy)
+        gen.load_teacher("t")
     std = np.linspace(0.1, 1.0, 16).tolist()            # one std per action
     (tmp_path / "t" / "policy.json").write_text(json.dumps({**about, "action_std": std}))
-    a = gen.load_teacher("t", noisy)[0](torch.ones(20000, 63))
+    act, _, shipped = gen.load_teacher("t")
+    assert shipped == std
+    s = gen.GenSettings(noisy_teachers=("t",))
+    assert gen.teacher_act(act, std, "other", 0, s)(torch.ones(5, 63)).abs().max() == 0   # the mean
+    a = gen.teacher_act(act, std, "t", 0, s)(torch.ones(20000, 63))
     # the sample std of 20,000 draws is within 3 % of the true one (its own spread: 0.5 %)
     np.testing.assert_allclose(a.std(0).numpy(), std, rtol=0.03)
+    again = gen.teacher_act(act, std, "t", 0, s)(torch.ones(20000, 63))
+    assert torch.equal(a, again)                         # a recording's seed repeats it
 
 
 def test_too_fast_names_the_first_leg_joint_over_the_urdf_limit():
