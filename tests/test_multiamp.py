@@ -266,6 +266,9 @@ def assert_pinned_smoke_metrics(rows):
         keys = sorted(k for k in want if not k.startswith("time/"))
         assert sorted(k for k in row if not k.startswith("time/")) == keys
         for k in keys:
+            if want[k] == "":                  # nothing to log that iteration (no episode ended)
+                assert row[k] == "", (row["iteration"], k, row[k])
+                continue
             assert float(row[k]) == pytest.approx(float(want[k]), rel=1e-6, abs=1e-9), \
                 (row["iteration"], k, row[k], want[k])
 
