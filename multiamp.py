@@ -101,7 +101,7 @@ PRESETS = {
         "disc.n_updates": (2, "D4: 2 steps at 1e-4 saturate D less than 20 at 1e-3"),
         "disc.learning_rate": (1e-4, "D4: as n_updates"),
         "disc.buffer_capacity": (50_000, "D4: about 8 iterations of roll-outs"),
-        "disc.input_noise": (1.0, "D5: the walk clips hold the legs still; noise keeps D graded"),
+        "disc.input_noise": (1.0, "D5: without it every D told the policy apart from iteration ~150"),
         "disc.style_weight": (0.04, "D6: 2 x dt, the footing of the dt-scaled task terms"),
         "env.joint_vel_termination": (False, "D7: ends 21 % of robot-steps at random actions"),
         "env.weights.torque": (-1e-5, "D8: legged_gym's; Table I's -1e-4 makes r < 0"),
