@@ -117,7 +117,7 @@ S = GenSettings()
 
 
 # =========================================================================================
-# Leg kinematics from the URDF (the optimisation and the stand-up use this, not pybullet)
+# Leg kinematics from the URDF (the duck optimisation uses this, not pybullet)
 # =========================================================================================
 def parse_urdf(path: Path = URDF) -> dict:
     """Joint name -> (origin xyz (3,), lower, upper); limits None for continuous joints."""
@@ -201,7 +201,7 @@ def leg_ik(leg: str, x_rel, z_rel):
 
 
 # =========================================================================================
-# The tracking controller (walk and duck): actions for env_aow.py from frames and references
+# The tracking controller (the duck): actions for env_aow.py from frames and references
 # =========================================================================================
 def robot_mass() -> float:
     """Total mass of robot/aow.urdf (kg)."""
@@ -273,7 +273,7 @@ def step_env(env, a):
 
 
 # =========================================================================================
-# The teachers: trained policies (data/policies/<name>/policy.pt) driven deterministically
+# The teachers: trained policies (data/policies/<name>/policy.pt) driven in the simulator
 # =========================================================================================
 class RecordError(RuntimeError):
     """A teacher that is missing, falls, kneels or cannot do what a clip asks."""
@@ -326,7 +326,7 @@ def drive(act, env, steps: int, keep_from: int = 0):
 
 
 # =========================================================================================
-# Walk: the driving controller at each commanded velocity, recorded after the transient
+# Walk: the walk teacher at each commanded velocity, recorded after the transient
 # =========================================================================================
 def walk_name(vx: float, yaw: float) -> str:
     return f"walk_vx{vx:+.1f}_yaw{yaw:+.1f}.json"
