@@ -9,11 +9,11 @@ sit-down's touchdown, gentler with the reversed stand-up as its prior.
          a style-fidelity score per style with data (does the policy move like its clips?)
   play   a scripted tour of the selector changes -> play.gif, curves.png, policy.pt
 
-Shell: python evaluate.py eval --checkpoint runs/paper/checkpoint.pt [--robots 32]
+Shell: python evaluate.py eval --checkpoint runs/paper/checkpoint.pt [--robots 32] [--action-noise STD]
        python evaluate.py play --run-name paper
 A checkpoint carries its settings (multiamp.py writes them), so this file needs only
-env_aow.py, ppo.py and motion_data.py beside it. Every robot is scored on its FIRST episode, under the
-policy's mean action, with pushes off.
+env_aow.py, ppo.py and motion_data.py beside it. Every robot is scored on its FIRST episode,
+under the policy's mean action (--action-noise: with that noise added), with pushes off.
 Imports: numpy, torch, matplotlib, pillow, env_aow, ppo, motion_data.
 Dimensions: T steps, N robots.
 """
