@@ -462,10 +462,9 @@ class World:
     def _read_contacts(self, idx):
         """Ground and table contacts of robots idx, from one getContactPoints call for the world,
         and the front wheels' normal force on the ground (of the last physics step)."""
-        points = self.p.getContactPoints()
-        # rows (body A, body B, link A, link B), read both ways; the normal force of each
-        c = np.array([cp[1:5] for cp in points], dtype=np.int64).reshape(-1, 4)
-        force = np.array([cp[9] for cp in points], dtype=np.float64)
+        # rows (body A, body B, link A, link B, normal force), one pass; ids read both ways
+        rows = np.array([cp[1:5] + cp[9:10] for cp in self.p.getContactPoints()]).reshape(-1, 5)
+        c, force = rows[:, :4].astype(np.int64), rows[:, 4]
         for body, other, link in ((c[:, 0], c[:, 1], c[:, 2]), (c[:, 1], c[:, 0], c[:, 3])):
             robot = self.robot_of[body]                                      # -1: not a robot
             wanted = (robot >= 0) & np.isin(robot, idx)

@@ -178,9 +178,8 @@ def standup_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float):
 
 # ========== style fidelity: does the policy move like its motion data? (a classifier
 # two-sample test, independent of the training discriminators)
-# the data each style is scored against: the `paper` preset's clips, whatever the run trained
-# with, so a data-free twin is scored against the same data
-STYLE_DATA = {"walk": ("data/walk_*.json",), "duck": ("data/duck.json",), "sit": ("data/sitdown.json",)}
+# each style is scored against motion_data.STYLE_CLIPS, the `paper` preset's clips, whatever
+# the run trained with, so a data-free twin is scored against the same data
 # the smallest difference the score may see, per phi column group (chosen: about a sensor's
 # resolution); both samples get N(0, floor^2) noise, so a data column that is nearly constant
 # (the legs of the walk clips: 0.016 rad/s) cannot make every policy separable by its jitter
@@ -255,7 +254,7 @@ def style_transitions(records: dict, alive: np.ndarray, style: int) -> np.ndarra
 
 def data_transitions(style: str, dt: float) -> np.ndarray:
     """Every transition of a style's clips on the motion grid (motion_data.MotionSampler). (M, 2 P)"""
-    paths = sorted(p for pattern in STYLE_DATA[style] for p in ROOT.glob(pattern))
+    paths = sorted(p for pattern in md.STYLE_CLIPS[style] for p in ROOT.glob(pattern))
     sampler = md.MotionSampler([md.load_clip(p) for p in paths], dt=dt)
     return np.concatenate([sampler.phi_s.numpy(), sampler.phi_s2.numpy()], 1)
 
@@ -269,7 +268,7 @@ def phi_floors() -> np.ndarray:
 
 
 def style_score(name: str, records: dict, alive: np.ndarray, fell: np.ndarray, dt: float) -> dict:
-    """two_sample_score of the policy's transitions under style `name` against STYLE_DATA[name]."""
+    """two_sample_score of the policy's transitions under style `name` against md.STYLE_CLIPS[name]."""
     x_policy = style_transitions(records, alive, env_aow.AowEnv.STYLE_NAMES.index(name))
     if len(x_policy) < 2:
         return {"auc": float("nan"), "nn_distance": float("nan"), "transitions": len(x_policy)}

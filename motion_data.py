@@ -590,6 +590,12 @@ def phi_of_clip(clip: Clip, ground_height: float = 0.0) -> np.ndarray:
 # ---------------------------------------------------------------------------------------
 # The motion data M^i of one style: transitions (phi(s), phi(s')) for its discriminator
 # ---------------------------------------------------------------------------------------
+# this project's clips of each style with data, relative to the repository (multiamp.py's
+# presets train on them, evaluate.py's style score compares with them); "stand" has none
+STYLE_CLIPS = {"walk": ("data/walk_*.json",), "duck": ("data/duck.json",),
+               "sit": ("data/sitdown.json",)}      # sit: the reversed stand-up recording (Sec. III-B)
+
+
 def _start_times(clip: Clip, dt: float, grid_dt: float) -> np.ndarray:
     """Times t (s) from which s' at t + dt still lies in the clip. (n,)"""
     T = clip.duration

@@ -48,6 +48,7 @@ import numpy as np
 import torch
 
 from discriminator import DiscConfig, MultiStyleDiscriminators, check_disc_config
+from motion_data import STYLE_CLIPS
 from ppo import PPO, PPOConfig, check_ppo_config
 
 ROOT = Path(__file__).resolve().parent
@@ -56,8 +57,7 @@ ROOT = Path(__file__).resolve().parent
 # data-free "stand" style and switches to "sit" on the sit command (Sec. III-B).
 TASK_STYLES = {"walk": ("walk",), "duck": ("duck",), "standup": ("stand", "sit")}
 # The motion data M^i of each style with data; "stand" is data-free (Sec. II-D).
-WALK_CLIPS, DUCK_CLIPS = ("data/walk_*.json",), ("data/duck.json",)
-SIT_CLIPS = ("data/sitdown.json",)          # the reversed stand-up recording (Sec. III-B)
+WALK_CLIPS, DUCK_CLIPS, SIT_CLIPS = (STYLE_CLIPS[style] for style in ("walk", "duck", "sit"))
 
 
 def opt(default, help: str):
@@ -131,7 +131,7 @@ PRESETS = {
                              "clips": ({}, "data-free: the task reward alone (Table I)"),
                              "standup_rsi": (0.0, "no stand-up robots"),
                              "env.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
-                             "iterations": (500, "D21: its recordings follow 27 of 30 commands by 200")}},
+                             "iterations": (500, "D21: its recordings follow 29 of 30 commands by then")}},
     "standup_teacher": {"base": "all", "about": "the stand-up task alone, data-free: records data/standup.json",
                         "set": {"task_weights": ((0.0, 0.0, 1.0), "the stand-up only"),
                                 "clips": ({}, "data-free: the task reward alone (Sec. III-B)"),
