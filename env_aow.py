@@ -156,11 +156,17 @@ class EnvConfig:
     joint_vel_termination: bool = True      # paper Sec. III-C
     leg_vel_limit: float = 20.0             # chosen: the URDF's 7.5 ends 85 % of random-action steps
     wheel_vel_limit: float = 30.0           # robot/README.md
+    vel_limit_start: float = 1.0            # curriculum: the limits x this at iteration 0 ...
+    vel_limit_iters: int = 0                # ... down to x 1 by this iteration (0: no curriculum)
     pushes: bool = False                    # random base-velocity kicks (Sec. III-C)
-    push_interval_s: float = 15.0           # legged_gym
+    push_interval_s: float = 15.0           # legged_gym (of 20 s episodes; each robot at its own phase)
     push_vel: float = 1.0                   # legged_gym max_push_vel_xy
-    timed_pushes: bool = False              # a kick when alpha first falls below timed_push_alpha
-    timed_push_alpha_deg: float = 45.0      # the critical phase of the stand-up (chosen)
+    timed_pushes: bool = False              # a kick backwards in the last part of the stand-up
+    timed_push_alpha_deg: float = 45.0      # alpha falling from this ...
+    timed_push_alpha_min_deg: float = 20.0  # ... to this: the robot braking to balance (chosen)
+    timed_push_prob: float = 0.5            # per stand-up episode (chosen: half stand up unkicked)
+    timed_push_vel: float = 0.5             # m/s (chosen: half the random kick)
+    sit_dof_vel_legs_only: bool = False     # Table II's r_dof_vel over the 12 leg joints (D16: all 16)
     randomize_friction: bool = False        # wheels' friction, drawn per episode
     friction_range: tuple = (0.5, 1.25)     # legged_gym
     randomize_payload: bool = False         # mass added to the base, per episode
@@ -250,7 +256,13 @@ def check_config(cfg: EnvConfig) -> None:
                       + cfg.sit_time_s[1] + cfg.sit_buffer_s >= cfg.episode_s,
                       "walk prefix + sit time + buffer >= episode_s"),
                      (set(cfg.weights) != set(TERMS), f"weights must name exactly the terms {TERMS}"),
-                     (cfg.leg_speed_cap < 0, "leg_speed_cap must be >= 0 (0: Bullet's own 100 rad/s)")):
+                     (cfg.leg_speed_cap < 0, "leg_speed_cap must be >= 0 (0: Bullet's own 100 rad/s)"),
+                     (cfg.push_interval_s < 0.02, "push_interval_s must be at least one policy step (0.02 s)"),
+                     (not 0 <= cfg.timed_push_prob <= 1, "timed_push_prob must be in [0, 1]"),
+                     (not 0 <= cfg.timed_push_alpha_min_deg < cfg.timed_push_alpha_deg <= 90,
+                      "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),
+                     (cfg.vel_limit_start <= 0 or cfg.vel_limit_iters < 0,
+                      "vel_limit_start must be > 0 and vel_limit_iters >= 0")):
         if bad:
             raise ValueError(f"EnvConfig: {msg} (task_weights {cfg.task_weights}, num_envs {cfg.num_envs})")
 
@@ -348,6 +360,9 @@ class World:
         self.cfg, self.ids, self.tasks = cfg, np.asarray(ids), np.asarray(tasks)
         self.task_style = TASK_STYLE[self.tasks]                  # (n,) outside prefix and sit
         self.rng = np.random.default_rng(seed)
+        # the pushes' own stream: switching them on leaves every other draw as it was
+        self.push_rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+        self.vel_factor = 1.0                    # the velocity limits' curriculum factor (AowEnv)
         self.n, self.dt = len(ids), self.PHYS_DT * self.DECIMATION
         # the configured durations in policy steps
         self.max_steps = int(round(cfg.episode_s / self.dt))
@@ -424,6 +439,7 @@ class World:
         n, cfg = self.n, self.cfg
         self.ep_step, self.sit_step, self.prefix, self.stand_steps = np.zeros((4, n), int)
         self.stood, self.pushed, self.table_c = np.zeros((3, n), bool)
+        self.next_push, self.timed_armed, self.alpha_prev = np.zeros(n, int), np.zeros(n, bool), np.zeros(n)
         self.cmd_base, self.goal_x, self.table_x = np.zeros((n, 3)), np.zeros(n), np.zeros((n, 2))
         self.last_a, self.qd_prev, self.tau = np.zeros((3, n, 16))
         self.drive_hist = np.zeros((cfg.actuator_latency_steps + 1, n, 12))   # newest command first
@@ -538,7 +554,10 @@ class World:
         self.last_a[idx] = self.drive_tau[idx] = self.drive_hist[:, idx] = self.tau[idx] = 0.0
         self._sample_commands(idx)
         self._read(idx, contacts=False)                 # contacts of a teleported body are stale
-        self.qd_prev[idx] = self.qd[idx]
+        self.qd_prev[idx], self.alpha_prev[idx] = self.qd[idx], self.alpha[idx]
+        # the first random push at a random step of the first interval: robots kicked out of phase
+        self.next_push[idx] = self.push_rng.integers(1, self.push_every + 1, len(idx))
+        self.timed_armed[idx] = self.push_rng.random(len(idx)) < self.cfg.timed_push_prob
         return self._obs()
 
     def _reset_robot(self, robot):
@@ -641,17 +660,36 @@ class World:
                           prefix=ep_step < self.prefix, phi=self.phi.copy())  # phi(s_t)
 
     def _pushes(self):
-        """Sec. III-C: kicks every push_interval_s; one when alpha first falls below the threshold."""
-        cfg, u = self.cfg, self.rng.uniform
-        kick = cfg.pushes & (self.ep_step > 0) & (self.ep_step % self.push_every == 0)
+        """Sec. III-C: random kicks every push_interval_s, and the timed kick of _timed_pushes."""
+        cfg, u = self.cfg, self.push_rng.uniform
+        if cfg.pushes:                           # legged_gym: a random horizontal velocity change
+            kick = self.ep_step == self.next_push
+            self.next_push[kick] += self.push_every
+            for robot in np.flatnonzero(kick):
+                self._kick(robot, np.append(u(-cfg.push_vel, cfg.push_vel, 2), 0.0))
         if cfg.timed_pushes:
-            low = np.degrees(self.alpha) < cfg.timed_push_alpha_deg
-            crit = (self.tasks == TASK_STANDUP) & ~self.pushed & low
-            self.pushed |= crit
-            kick |= crit
-        for robot in np.flatnonzero(kick):
-            v = self.lin_w[robot] + np.append(u(-cfg.push_vel, cfg.push_vel, 2), 0.0)
-            self.p.resetBaseVelocity(self.bodies[robot], v.tolist(), self.ang_w[robot].tolist())
+            self._timed_pushes()
+        self.alpha_prev = self.alpha.copy()
+
+    def _timed_pushes(self):
+        """Sec. III-C's timed push, once in an armed stand-up episode (timed_push_prob): while
+        alpha falls from timed_push_alpha_deg to timed_push_alpha_min_deg (the trunk rising
+        towards balance; never at step 0), a kick of timed_push_vel backwards, along the rise:
+        it tips the robot onto its back, the fall that ends the episode (a kick forwards only
+        sets it back on four wheels)."""
+        cfg, deg = self.cfg, np.degrees(self.alpha)
+        rising = (self.tasks == TASK_STANDUP) & (self.ep_step > 0) & (self.ep_step >= self.prefix) & \
+            (self.ep_step < self.sit_step) & (self.alpha < self.alpha_prev)
+        band = (deg > cfg.timed_push_alpha_min_deg) & (deg < cfg.timed_push_alpha_deg)
+        crit = rising & band & self.timed_armed & ~self.pushed
+        self.pushed |= crit
+        for robot in np.flatnonzero(crit):
+            heading = self.rot[robot, :2, 0] / max(np.linalg.norm(self.rot[robot, :2, 0]), 1e-6)
+            self._kick(robot, np.append(-cfg.timed_push_vel * heading, 0.0))
+
+    def _kick(self, robot, dv):
+        """Add dv (world frame, m/s) to a robot's base velocity."""
+        self.p.resetBaseVelocity(self.bodies[robot], (self.lin_w[robot] + dv).tolist(), self.ang_w[robot].tolist())
 
     def _physics(self, a):
         """Wheel velocity targets, then DECIMATION physics steps, each after the leg PD. a: (n, A)"""
@@ -698,8 +736,9 @@ class World:
     def _check_termination(self, tr: Transition):
         """Failures (module doc, Sec. III-C) without the time-outs. -> tr.failed"""
         cfg, qd = self.cfg, np.abs(self.qd)
-        too_fast = (qd[:, LEG_JOINTS] > cfg.leg_vel_limit).any(1) | \
-            (qd[:, WHEEL_JOINTS] > cfg.wheel_vel_limit).any(1)
+        f = self.vel_factor                      # > 1 while the curriculum is loose
+        too_fast = (qd[:, LEG_JOINTS] > f * cfg.leg_vel_limit).any(1) | \
+            (qd[:, WHEEL_JOINTS] > f * cfg.wheel_vel_limit).any(1)
         failed = self.base_c | (self.leg_c & (self.tasks != TASK_STANDUP)) | tr.blown
         failed |= (self.table_c & cfg.table_terminates) | (too_fast & cfg.joint_vel_termination)
         tr.failed = failed
@@ -717,6 +756,8 @@ class World:
                   **table2_terms(self.alpha, self.height, self.front_c.astype(float),
                                  self.standing.astype(float), q, qd, cmd, lin, ang),
                   "table": self.table_c.astype(float)}
+        if cfg.sit_dof_vel_legs_only:                                  # Table II: without the wheels
+            values["sit_dof_vel"] = np.sum(qd[:, LEG_JOINTS] ** 2, 1)
         walking = (tasks == TASK_WALK) | prefix
         walking |= (tasks == TASK_DUCK) & (cfg.duck_cmd_vx > 0)            # duck robots track theirs
         navigating, sit_after_buffer = stand & self.standing, sit & ~buffer
@@ -795,6 +836,10 @@ class World:
     def set_init_frames(self, task, frames, prob):
         """Resets of `task` start from a random one of frames (F, C) with probability prob."""
         self.init_frames[int(task)] = (np.asarray(frames, dtype=np.float64), float(prob))
+
+    def set_vel_factor(self, factor):
+        """The joint-velocity termination at factor x the limits (the curriculum, AowEnv)."""
+        self.vel_factor = float(factor)
 
     def frames(self):
         """The current state as motion-clip frames, columns in FRAME_SLICES order. (n, C)"""
@@ -1034,6 +1079,19 @@ class AowEnv:
                   for key, v in out.items()}                         # tensors, or dicts of tensors
         extras.update(episode={name: tensor(v) for name, v in episode.items()}, **counts)  # ints
         return obs, rew, done, extras
+
+    def update_curriculum(self, iteration: int) -> dict:
+        """Sec. III-C's joint-velocity termination, loose at first: the limits x a factor falling
+        linearly from vel_limit_start at iteration 0 to 1 at vel_limit_iters. Called by the
+        training loop before each iteration (an env never told runs at the limits themselves).
+        -> what to log: {} without a curriculum"""
+        cfg = self.cfg
+        if not cfg.joint_vel_termination or cfg.vel_limit_iters == 0:
+            return {}
+        done = min(1.0, iteration / cfg.vel_limit_iters)
+        factor = cfg.vel_limit_start + (1.0 - cfg.vel_limit_start) * done
+        self._call("set_vel_factor", [(factor,)] * len(self.robots_of_world))
+        return {"env/leg_vel_limit": factor * cfg.leg_vel_limit}
 
     def frames(self) -> np.ndarray:
         """(N, C) the current state of every robot as motion frames (FRAME_SLICES)."""

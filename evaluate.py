@@ -7,13 +7,15 @@ sit-down's touchdown, gentler with the reversed stand-up as its prior.
 
   eval   fixed-seed episodes of every skill the run trained -> a table and eval.json, with
          a style-fidelity score per style with data (does the policy move like its clips?)
+  robustness  every skill under one disturbance at a time (Sec. III-C) -> eval.json's "robustness"
   play   a scripted tour of the selector changes -> play.gif, curves.png, policy.pt
 
 Shell: python evaluate.py eval --checkpoint runs/paper/checkpoint.pt [--robots 32] [--action-noise STD]
        python evaluate.py play --run-name paper
 A checkpoint carries its settings (multiamp.py writes them), so this file needs only
 env_aow.py, ppo.py and motion_data.py beside it. Every robot is scored on its FIRST episode,
-under the policy's mean action (--action-noise: with that noise added), with pushes off.
+under the policy's mean action (--action-noise: with that noise added), CALM: no
+pushes, no randomised friction or payload.
 Imports: numpy, torch, matplotlib, pillow, env_aow, ppo, motion_data.
 Dimensions: T steps, N robots.
 """
@@ -80,11 +82,21 @@ def load_policy(path: Path):
     return agent_from(state, config).act_inference, config, state["iteration"]
 
 
-def env_for(config: dict, **env_overrides):
-    """A fresh AoW environment with the run's settings, pushes off, and the overrides."""
-    env_cfg = {**config["env"], "pushes": False, **env_overrides}
+# what a training run may randomise, switched off for the evaluation (the robustness table
+# switches them on one at a time)
+CALM = {"pushes": False, "timed_pushes": False, "randomize_friction": False, "randomize_payload": False}
+
+
+def env_config(config: dict, **env_overrides) -> "env_aow.EnvConfig":
+    """The run's env settings, CALM, then the overrides."""
+    env_cfg = {**config["env"], **CALM, **env_overrides}
     env_cfg["num_workers"] = min(env_cfg.get("num_workers", 2), env_cfg["num_envs"])
-    return env_aow.AowEnv(env_aow.EnvConfig(**env_cfg))
+    return env_aow.EnvConfig(**env_cfg)
+
+
+def env_for(config: dict, **env_overrides):
+    """A fresh AoW environment of env_config."""
+    return env_aow.AowEnv(env_config(config, **env_overrides))
 
 
 def run_episodes(act, env, max_steps: int):
@@ -293,6 +305,18 @@ def with_noise(act, std, seed: int):
     return lambda obs: act(obs) + std * torch.randn(obs.shape[0], env_aow.NUM_ACTIONS, generator=gen)
 
 
+def skill_episodes(act, config: dict, task: str, episodes: int, seed: int, **overrides):
+    """Every robot on `task` for one episode (run_episodes) -> (states, alive, fell, dt)."""
+    weights = tuple(float(t == task) for t in env_aow.AowEnv.TASK_NAMES)
+    shown = ", ".join(f"{k} {v}" for k, v in overrides.items())
+    print(f"evaluate: {task}, {episodes} robots" + (f" ({shown})" if shown else ""), file=sys.stderr)
+    env = env_for(config, num_envs=episodes, seed=seed, task_weights=weights, **overrides)
+    try:
+        return (*run_episodes(act, env, int(env.cfg.episode_s / env.dt) + 1), env.dt)
+    finally:
+        env.close()
+
+
 def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = None,
              action_noise: float = 0.0) -> dict:
     """The skills table of the README, written to eval.json in out_dir (default: beside path);
@@ -307,14 +331,8 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
     if action_noise:
         table["action_noise"] = action_noise
 
-    def episodes_of(task: str, **overrides):         # every robot on `task`
-        weights = tuple(float(t == task) for t in env_aow.AowEnv.TASK_NAMES)
-        env = env_for(config, num_envs=episodes, seed=seed, task_weights=weights, **overrides)
-        try:
-            return (*run_episodes(with_noise(act, action_noise, seed), env, int(env.cfg.episode_s / env.dt) + 1),
-                    env.dt)
-        finally:
-            env.close()
+    def episodes_of(task: str, **overrides):
+        return skill_episodes(with_noise(act, action_noise, seed), config, task, episodes, seed, **overrides)
 
     styled = {}                                       # style -> the episodes that show it
     if weight["walk"] > 0:
@@ -335,12 +353,74 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
                 table["switch_stand_to_sit"] = {"success_rate": sit["success_rate"]}
                 styled["sit"] = records
     table["style"] = {name: style_score(name, *records) for name, records in styled.items()}
-    strict = json_safe(table)
-    out_dir = Path(out_dir or Path(path).parent)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    name = f"eval_noise{action_noise:g}.json" if action_noise else "eval.json"
-    (out_dir / name).write_text(json.dumps(strict, indent=2, allow_nan=False))
+    write_eval(Path(out_dir or Path(path).parent) / (f"eval_noise{action_noise:g}.json" if action_noise
+                                                     else "eval.json"), table)
     return table
+
+
+def write_eval(out: Path, table: dict) -> None:
+    """table -> out (strict JSON), saying so when it replaces a file; a robustness table of the
+    same checkpoint and iteration stays in it."""
+    old = json.loads(out.read_text()) if out.is_file() else {}
+    if old:
+        print(f"evaluate: overwriting {out}", file=sys.stderr)
+    if same_policy(old, table) and "robustness" in old:
+        table = {**table, "robustness": table.get("robustness", old["robustness"])}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(json_safe(table), indent=2, allow_nan=False))
+
+
+def same_policy(a: dict, b: dict) -> bool:
+    return (a.get("checkpoint"), a.get("iteration")) == (b.get("checkpoint"), b.get("iteration"))
+
+
+# ========== robustness (Sec. III-C): the skills under the disturbances the paper trains against
+ROBUSTNESS = {                           # condition -> env overrides, one disturbance at a time
+    "nominal": {},
+    "random_pushes": {"pushes": True},
+    "timed_pushes": {"timed_pushes": True, "timed_push_prob": 1.0},     # every stand-up kicked
+    "actuator_model": {"actuator_model": True},
+    "friction_0.5": {"wheel_friction": 0.5},
+    "friction_1.25": {"wheel_friction": 1.25},
+    "payload_-5kg": {"randomize_payload": True, "payload_range": (-5.0, -5.0)},
+    "payload_+5kg": {"randomize_payload": True, "payload_range": (5.0, 5.0)},
+}
+
+
+def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path = None) -> dict:
+    """Each trained skill's success (the walk: its error and falls) under each ROBUSTNESS
+    condition -> eval.json's "robustness" (beside path, or in out_dir)."""
+    if episodes < 1:
+        raise EvalError(f"--robots {episodes}: evaluate at least one robot per skill and condition")
+    act, config, iteration = load_policy(path)
+    weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
+    rows = {}
+    for condition, overrides in ROBUSTNESS.items():
+        row = rows[condition] = {}
+        if weight["walk"] > 0:
+            walk = walk_metrics(*skill_episodes(act, config, "walk", episodes, seed, **overrides))
+            row.update(walk_error_m_s=walk["lin_vel_error_m_s"], walk_falls=walk["fall_rate"])
+        if weight["duck"] > 0:
+            row["duck"] = duck_metrics(*skill_episodes(act, config, "duck", episodes, seed, **overrides))["success_rate"]
+        if weight["standup"] > 0:
+            stand, sit = standup_metrics(*skill_episodes(act, config, "standup", episodes, seed,
+                                                         sit_time_s=(5.0, 5.0), **overrides))
+            row.update(standup=stand["success_rate"], sitdown=sit["success_rate"])
+    out = Path(out_dir or Path(path).parent) / "eval.json"
+    old = json.loads(out.read_text()) if out.is_file() else {}
+    table = {"checkpoint": str(path), "iteration": iteration}
+    table = {**(old if same_policy(old, table) else {}), **table, "robustness": {"robots": episodes, **rows}}
+    write_eval(out, table)
+    return table["robustness"]
+
+
+def format_robustness(rows: dict) -> str:
+    columns = list(next(v for v in rows.values() if isinstance(v, dict)))
+    lines = [f"robustness ({rows['robots']} robots per skill and condition): success rates, the walk's error",
+             f"  {'condition':16s} " + " ".join(f"{c:>14s}" for c in columns)]
+    lines += [f"  {name:16s} " + " ".join(f"{row[c]:14.3f}" for c in columns)
+              for name, row in rows.items() if isinstance(row, dict)]
+    return "\n".join(lines)
 
 
 def format_eval(table: dict) -> str:
@@ -460,8 +540,11 @@ def main(argv=None) -> int:
     e.add_argument("--robots", type=int, default=32, help="robots per skill")
     e.add_argument("--action-noise", type=float, default=0.0, help="std of Gaussian noise on every action "
                    "(0: the mean action; the run's policy/std in metrics.csv: the policy as trained)")
+    r = sub.add_parser("robustness", help="every skill under pushes, timed pushes, the drive model, "
+                       "friction and payload changes -> eval.json's robustness table")
+    r.add_argument("--robots", type=int, default=16, help="robots per skill and condition")
     p = sub.add_parser("play", help="scripted selector changes -> play.gif, curves.png, policy.pt")
-    for command in (e, p):
+    for command in (e, r, p):
         command.add_argument("--run-name", default="paper")
         command.add_argument("--checkpoint", default=None, help="a checkpoint.pt or a shipped policy.pt "
                              "(default: runs/<run-name>/checkpoint.pt; for paper without one, "
@@ -475,6 +558,9 @@ def main(argv=None) -> int:
         if args.command == "eval":
             out = None if path.name == "checkpoint.pt" else run_dir
             print(format_eval(evaluate(path, episodes=args.robots, out_dir=out, action_noise=args.action_noise)))
+        elif args.command == "robustness":
+            out = None if path.name == "checkpoint.pt" else run_dir
+            print(format_robustness(robustness(path, episodes=args.robots, out_dir=out)))
         else:
             print(play(path, run_dir))
         return 0

@@ -115,6 +115,22 @@ PRESETS = {
     }},
     "paper": {"base": "all", "about": "`make train`: `all` for 1400 iterations",
               "set": {"iterations": (1400, "D14: at 1000 the stand-up was still being learned")}},
+    # Sec. III-C's robustness measures on top of `paper` (rough terrain not yet): `paper` once
+    # it meets the skill targets with them
+    "robust": {"base": "paper", "about": "`paper` with Sec. III-C: pushes, timed pushes, drive model, "
+                                         "joint-velocity termination", "set": {
+        "env.pushes": (True, "Sec. III-C: random disturbances"),
+        "env.push_interval_s": (7.5, "legged_gym's 15 s of 20 s episodes, scaled to our 10 s"),
+        "env.timed_pushes": (True, "Sec. III-C: the stand-up's critical phase, the worst direction"),
+        "env.actuator_model": (True, "Sec. III-C: an actuator model (lag + latency stand-in)"),
+        "env.joint_vel_termination": (True, "Sec. III-C: a safety tolerance to the limits"),
+        "env.leg_vel_limit": (7.5, "the URDF's, robot/README.md"),
+        "env.vel_limit_start": (4.0, "loose first: the full limit ends most random-action steps"),
+        "env.vel_limit_iters": (700, "at the limits for the second half of the run"),
+        "env.sit_dof_vel_legs_only": (True, "Table II: r_dof_vel without the wheels"),
+        "env.randomize_friction": (True, "legged_gym's domain randomisation"),
+        "env.randomize_payload": (True, "legged_gym's domain randomisation"),
+    }},
     "no_sit_prior": {"base": "paper", "about": "`paper` with a data-free sit-down (Sec. III-B's baseline)",
                      "set": {"clips": ({"walk": WALK_CLIPS, "duck": DUCK_CLIPS}, "no sit-down data")}},
     "smoke": {"base": "all", "about": "a few iterations in seconds: the end-to-end test", "set": {
@@ -333,6 +349,8 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
         # Alg. 1 line 6: while not done
         for it in range(start, cfg.iterations):
             t0, stats = time.time(), RolloutStats(names)
+            # Sec. III-C: an env's curricula (env_aow: the joint-velocity limits) follow the iteration
+            curricula = env.update_curriculum(it) if hasattr(env, "update_curriculum") else {}
             # Alg. 1 lines 7-18: roll out every robot for T steps with pi
             obs = rollout(env, agent, discs, obs, cfg, stats, it)
             # Alg. 1 lines 19-25: n_updates updates of every D^d on K samples of M^d and B^d
@@ -342,7 +360,7 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
             check_learners(it, agent, discs, {**disc_metrics, **ppo_metrics})
             steps = cfg.ppo.num_steps * env.num_envs
             metrics = {"iteration": it + 1, "time/steps_per_s": steps / (time.time() - t0),
-                       "time/total_steps": (it + 1) * steps, **stats.summary(), **disc_metrics, **ppo_metrics}
+                       "time/total_steps": (it + 1) * steps, **stats.summary(), **disc_metrics, **ppo_metrics, **curricula}
             logger.write(metrics)
             bar.update(1)
             bar.set_postfix(steps_s=f"{metrics['time/steps_per_s']:.0f}",

@@ -583,17 +583,77 @@ def test_pushes_and_randomisation_switches():
         speeds.append(np.linalg.norm(env.step(zeros(env))[3]["phi_next"][:, 0:2].numpy(), axis=1))
     assert np.max(speeds) > 0.2                                       # still robots: ~0.0
     env.close()
-    # the timed push: a stand-up robot pitched nose-up to alpha = 30 deg is kicked once
-    env = make(n=1, weights=(0, 0, 1), timed_pushes=True)
-    env.reset()
+
+
+def kicks_of(env):
+    """Record (robot, episode step, dv) of every kick of an in-process env's one world."""
     (w,) = env.worlds
-    th = math.radians(-60)                                            # pitch -60: alpha = 30
-    set_state(env, 0, base_pos=[0, 0, 1.0], base_quat=[0, math.sin(th / 2), 0, math.cos(th / 2)],
-              lin_vel=[0, 0, 0])
-    assert not w.pushed[0]
-    env.step(zeros(env))
-    assert w.pushed[0]
+    kicks, kick = [], w._kick
+    w._kick = lambda robot, dv: (kicks.append((robot, int(w.ep_step[robot]), np.array(dv))), kick(robot, dv))
+    return w, kicks
+
+
+def test_random_pushes_fire_inside_episodes_at_the_default_interval():
+    # the robust preset's 7.5 s = 375 steps: the first kick at a random step 1..375, the next
+    # 375 steps later
+    env = make(n=2, weights=(1, 0, 0), pushes=True, push_interval_s=7.5, joint_vel_termination=False)
+    env.reset()
+    w, kicks = kicks_of(env)
+    first = w.next_push.copy()
+    assert ((1 <= first) & (first <= 375)).all() and first[0] != first[1]    # out of phase
+    for _ in range(499):
+        env.step(zeros(env))
+    fired = sorted((robot, step) for robot, step, _ in kicks if step < 499)
+    expect = sorted((r, s) for r in range(2) for s in (first[r], first[r] + 375) if s < 499)
+    assert fired == expect and len(fired) >= 2
+    assert all(abs(dv[2]) == 0 and (np.abs(dv[:2]) <= 1.0).all() for _, _, dv in kicks)   # horizontal
     env.close()
+
+
+def test_timed_push_kicks_backwards_once_while_rising_through_the_band():
+    th = math.radians(-60)                                            # pitch -60 deg: alpha = 30
+    up = [0, math.sin(th / 2), 0, math.cos(th / 2)]
+    for prob, expect in ((1.0, 1), (0.0, 0)):
+        env = make(n=1, weights=(0, 0, 1), timed_pushes=True, timed_push_prob=prob)
+        env.reset()
+        w, kicks = kicks_of(env)
+        env.step(zeros(env))                                      # alpha ~90 deg, outside the band
+        assert kicks == []
+        # alpha 30 deg after ~90 at the last step: rising through the band (20, 45)
+        set_state(env, 0, base_pos=[0, 0, 1.0], base_quat=up, lin_vel=[0, 0, 0], ang_vel=[0, 0, 0])
+        for _ in range(3):
+            env.step(zeros(env))
+        assert len(kicks) == expect, kicks
+        if expect:
+            # heading = base x in the horizontal plane = +world x (pitch only): the kick is -0.5 x
+            np.testing.assert_allclose(kicks[0][2], [-0.5, 0, 0], atol=1e-9)
+            assert kicks[0][1] == 1 and w.pushed[0]
+        env.close()
+    # at step 0 nothing fires, even inside the band: an episode that starts upright is not kicked
+    env = make(n=1, weights=(0, 0, 1), timed_pushes=True, timed_push_prob=1.0)
+    env.reset()
+    w, kicks = kicks_of(env)
+    set_state(env, 0, base_pos=[0, 0, 1.0], base_quat=up, lin_vel=[0, 0, 0], ang_vel=[0, 0, 0])
+    env.step(zeros(env))
+    assert kicks == []
+    env.close()
+
+
+def test_joint_velocity_curriculum_tightens_to_the_limits():
+    env = make(n=1, weights=(1, 0, 0), leg_vel_limit=2.0, vel_limit_start=4.0, vel_limit_iters=100)
+    env.reset()
+    qd = np.zeros(16)
+    qd[2] = 20.0                      # LF_KFE at 20 rad/s: ~6.2 rad/s after the step's PD (measured)
+    # factor 4 - 3 * it / 100: 4 at 0 (limit 8), 2.5 at 50 (5), 1 from 100 on (2)
+    for it, limit, ends in ((0, 8.0, False), (50, 5.0, True), (100, 2.0, True), (900, 2.0, True)):
+        assert env.update_curriculum(it) == {"env/leg_vel_limit": pytest.approx(limit)}
+        env.reset()
+        set_state(env, 0, joint_vel=qd)
+        assert env.step(zeros(env))[2].tolist() == [ends], it
+    env.close()
+    assert make(n=1, weights=(1, 0, 0)).update_curriculum(5) == {}    # none configured: nothing logged
+    with pytest.raises(ValueError, match="vel_limit_start"):
+        make(n=1, weights=(1, 0, 0), vel_limit_start=0.0)
 
 
 def test_two_workers_match_the_in_process_worlds():
@@ -609,3 +669,20 @@ def test_two_workers_match_the_in_process_worlds():
     (a, ia), (b, ib) = run(0), run(2)
     assert torch.equal(a, b)
     assert all(np.array_equal(x, y) for x, y in zip(ia, ib)) and ia[0].shape == (24, 32, 3)
+
+
+def test_sit_dof_vel_over_the_legs_only_as_table_two_writes_it():
+    for legs_only, expect in ((True, 4.0), (False, 404.0)):
+        env = make(n=1, weights=(0, 0, 1), sit_dof_vel_legs_only=legs_only)
+        env.reset()
+        (w,) = env.worlds
+        w.sit_step[:], w.sit_buffer_steps = 0, 0                # sitting, past the buffer
+        w.qd[:] = 0.0
+        w.qd[0, env_aow.WHEEL_JOINTS], w.qd[0, 2] = 10.0, 2.0   # 4 wheels at 10, LF knee at 2 rad/s
+        tr = env_aow.Transition(actions=np.zeros((1, 16)), nonfinite=np.zeros(1, bool), ep_step=np.array([5]),
+                                style=np.array([3]), prefix=np.zeros(1, bool), phi=w.phi.copy())
+        tr.blown = np.zeros(1, bool)
+        w._compute_reward(tr)
+        # legs: 2^2 = 4; all 16 joints: 4 + 4 x 10^2 = 404; the term is weight x dt x that
+        assert tr.terms["sit_dof_vel"][0] == pytest.approx(-0.015 * 0.02 * expect, rel=1e-5)
+        env.close()

@@ -102,6 +102,8 @@ def test_the_shipped_policy_is_the_paper_preset_of_this_code():
     import multiamp
     about = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())
     shipped = multiamp.config_from_dict(about["config"])
+    # a setting added since is at its default there: new fields default to the old behaviour
+    shipped.env = {**multiamp.env_defaults(), **shipped.env}
     paper = multiamp.build_config("paper")[0]
     paper.env = {**multiamp.env_defaults(), **paper.env}
     differ = [k for k, v in multiamp.all_settings(paper).items() if k not in ("run_name", "env.num_workers")
@@ -148,3 +150,42 @@ def test_style_score_tells_apart_only_what_differs_above_the_floors():
     still, jitter = np.zeros((2000, 100)), rng.normal(size=(2000, 100)) * 0.2 * floors
     assert evaluate.two_sample_score(jitter, still, floors=np.full(100, 1e-9))["auc"] > 0.95
     assert evaluate.two_sample_score(jitter, still, floors=floors)["auc"] < 0.6
+
+
+def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
+    import json
+    config = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())["config"]
+    trained = {**config, "env": {**config["env"], "pushes": True, "randomize_friction": True}}
+    calm = evaluate.env_config(trained, num_envs=2)
+    assert not (calm.pushes or calm.timed_pushes or calm.randomize_friction or calm.randomize_payload)
+    changed = {}
+    for name, overrides in evaluate.ROBUSTNESS.items():
+        cfg = vars(evaluate.env_config(trained, num_envs=2, **overrides))
+        changed[name] = {k: v for k, v in cfg.items() if v != vars(calm)[k]}
+    assert changed == {"nominal": {}, "random_pushes": {"pushes": True},
+                       "timed_pushes": {"timed_pushes": True, "timed_push_prob": 1.0},
+                       "actuator_model": {"actuator_model": True} if not calm.actuator_model else {},
+                       "friction_0.5": {"wheel_friction": 0.5}, "friction_1.25": {"wheel_friction": 1.25},
+                       "payload_-5kg": {"randomize_payload": True, "payload_range": (-5.0, -5.0)},
+                       "payload_+5kg": {"randomize_payload": True, "payload_range": (5.0, 5.0)}}
+
+
+def test_robustness_table_joins_the_skills_table_of_the_same_policy(tmp_path, monkeypatch):
+    import json
+    policy = ROOT / "policies" / "paper" / "policy.pt"
+    monkeypatch.setattr(evaluate, "ROBUSTNESS", {"nominal": {}, "payload_+5kg": evaluate.ROBUSTNESS["payload_+5kg"]})
+    (tmp_path / "eval.json").write_text(json.dumps({"checkpoint": str(policy), "iteration": 1400,
+                                                    "walk": {"fall_rate": 0.5}}))
+    rows = evaluate.robustness(policy, episodes=1, out_dir=tmp_path)
+    table = json.loads((tmp_path / "eval.json").read_text())
+    assert table["walk"] == {"fall_rate": 0.5} and table["robustness"] == json.loads(json.dumps(rows))
+    assert list(rows) == ["robots", "nominal", "payload_+5kg"] and rows["robots"] == 1
+    for row in (rows["nominal"], rows["payload_+5kg"]):
+        assert set(row) == {"walk_error_m_s", "walk_falls", "duck", "standup", "sitdown"}
+        assert all(0.0 <= row[k] <= 1.0 for k in ("walk_falls", "duck", "standup"))
+    assert "payload_+5kg" in evaluate.format_robustness(rows)
+    # a new skills table of the same policy keeps it; of another iteration it does not
+    evaluate.write_eval(tmp_path / "eval.json", {"checkpoint": str(policy), "iteration": 1400, "walk": {}})
+    assert "robustness" in json.loads((tmp_path / "eval.json").read_text())
+    evaluate.write_eval(tmp_path / "eval.json", {"checkpoint": str(policy), "iteration": 1500, "walk": {}})
+    assert "robustness" not in json.loads((tmp_path / "eval.json").read_text())

@@ -402,3 +402,21 @@ def test_prefix_ends_cut_the_returns_that_reach_ppo(tmp_path, monkeypatch):
         assert all(f[0] and f[1] for i, f in enumerate(flags) if i in ends) == cut
         with open(tmp_path / str(cut) / "metrics.csv") as f:
             assert float(next(csv.DictReader(f))["train/done_rate"]) == 0.0
+
+
+def test_the_loop_sets_the_env_curricula_before_each_iteration_and_logs_them(tmp_path):
+    torch.set_num_threads(1)
+    seen = []
+
+    class WithCurriculum(PointMassEnv):
+        def update_curriculum(self, iteration):
+            seen.append((iteration, int(self.t[0])))     # the env's step count when it is called
+            return {"env/limit": 10.0 - iteration}
+
+    cfg = small_config(iterations=3)
+    multiamp.learn(WithCurriculum(8, episode_steps=100), [motion_sampler(0), None], cfg, tmp_path,
+                   progress=False)
+    steps = cfg.ppo.num_steps
+    assert seen == [(0, 0), (1, steps), (2, 2 * steps)]           # before each roll-out
+    with open(tmp_path / "metrics.csv") as f:
+        assert [float(r["env/limit"]) for r in csv.DictReader(f)] == [10.0, 9.0, 8.0]
