@@ -36,8 +36,8 @@ show: $(STAMP)  ## print every setting `make train` would run and where each com
 eval: $(STAMP)  ## the skills table of runs/$(RUN)/checkpoint.pt -> runs/$(RUN)/eval.json
 	$(PY) evaluate.py eval --run-name $(RUN) $(ARGS)
 
-play: $(STAMP)  ## render runs/$(RUN) through walk, duck, stand, drive, sit -> play.gif, curves, policy.pt
-	$(PY) evaluate.py play --run-name $(RUN) $(ARGS)
+play: $(STAMP)  ## render runs/$(RUN) through walk, duck, stand, drive, sit -> play.gif, curves, policy.pt (GUI=1: live window)
+	$(PY) evaluate.py play --run-name $(RUN) $(if $(GUI),--gui) $(ARGS)
 
 bench: $(STAMP)  ## measure simulation throughput of the batched environment
 	$(PY) env_aow.py bench $(ARGS)

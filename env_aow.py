@@ -280,10 +280,14 @@ def task_counts(num_envs: int, weights) -> np.ndarray:
 
 
 class Bullet:
-    """pybullet's functions bound to one DIRECT physics client (no physicsClientId noise)."""
+    """pybullet's functions bound to one physics client (no physicsClientId noise): DIRECT,
+    or `mode` pb.GUI while evaluate.py's live viewer builds its one in-process world."""
+    mode = pb.DIRECT
 
     def __init__(self):
-        self.cid = pb.connect(pb.DIRECT)
+        self.cid = pb.connect(self.mode)
+        if self.cid < 0:
+            raise RuntimeError("env_aow: PyBullet could not connect (a GUI needs a display)")
 
     def __getattr__(self, name):                     # runs once per name, then the attribute
         setattr(self, name, functools.partial(getattr(pb, name), physicsClientId=self.cid))

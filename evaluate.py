@@ -8,7 +8,8 @@ sit-down's touchdown, gentler with the reversed stand-up as its prior.
   eval   fixed-seed episodes of every skill the run trained -> a table and eval.json, with
          a style-fidelity score per style with data (does the policy move like its clips?)
   robustness  every skill under one disturbance at a time (Sec. III-C) -> eval.json's "robustness"
-  play   a scripted tour of the selector changes -> play.gif, curves.png, policy.pt
+  play   a scripted tour of the selector changes -> play.gif, curves.png, policy.pt; with
+         --gui a live PyBullet window instead, one robot steered by keys
 
 Shell: python evaluate.py eval --checkpoint runs/paper/checkpoint.pt [--robots 32] [--action-noise STD]
        python evaluate.py play --run-name paper
@@ -16,7 +17,7 @@ A checkpoint carries its settings (multiamp.py writes them), so this file needs 
 env_aow.py, ppo.py and motion_data.py beside it. Every robot is scored on its FIRST episode,
 under the policy's mean action (--action-noise: with that noise added), CALM: no
 pushes, no randomised friction or payload.
-Imports: numpy, torch, matplotlib, pillow, env_aow, ppo, motion_data.
+Imports: numpy, torch, pybullet, matplotlib, pillow, env_aow, ppo, motion_data.
 Dimensions: T steps, N robots.
 """
 from __future__ import annotations
@@ -30,6 +31,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+import pybullet as pb
 import torch
 
 import env_aow
@@ -469,15 +471,18 @@ def play(path: Path, run_dir: Path) -> str:
     wheels and sits down: every selector change of the paper's showcase, as play.gif."""
     from PIL import Image
     act, config, iteration = load_policy(path)
+    # one robot per world: each panel shows its own robot and table only
     env = env_for(config, num_envs=2, seed=7, task_weights=(0.0, 1.0, 1.0), walk_prefix_s=(2.0, 2.0),
-                  sit_time_s=(5.0, 5.0))
+                  sit_time_s=(5.0, 5.0), robots_per_world=1)
     frames, obs = [], env.reset()
     finished = torch.zeros(env.num_envs, dtype=torch.bool)
     try:
         for step in range(int(env.cfg.episode_s / env.dt)):
             obs, _, dones, extras = env.step(act(obs))
             if step % 3 == 0:                                     # ~17 frames per second
-                frames.append(np.concatenate(env.render([0, 1]), axis=1))
+                panels = [labelled(image, extras, robot, (step + 1) * env.dt)
+                          for robot, image in enumerate(env.render([0, 1]))]
+                frames.append(np.concatenate(panels, axis=1))
             finished |= dones
             if finished.all():                                    # both episodes have ended
                 break
@@ -493,6 +498,100 @@ def play(path: Path, run_dir: Path) -> str:
     if (run_dir / "metrics.csv").exists():
         wrote.append(str(plot_curves(run_dir)))
     return "wrote " + ", ".join(wrote)
+
+
+def skill_label(style: int, phase: int) -> str:
+    """What a robot is doing, from its selector and its stand-up phase (env_aow.PHASE_*)."""
+    if style == env_aow.STYLE_STAND:
+        return "drive on two wheels" if phase == PHASE_STOOD else "stand up"
+    return {env_aow.STYLE_WALK: "walk", env_aow.STYLE_DUCK: "duck", env_aow.STYLE_SIT: "sit down"}[style]
+
+
+def labelled(image: np.ndarray, extras: dict, robot: int, t: float) -> np.ndarray:
+    """image with two lines on top: the skill and selector, the command and the time."""
+    from PIL import Image, ImageDraw
+    style, phase = int(extras["style"][robot]), int(extras["state"]["phase"][robot])
+    vx, _, yaw = (float(v) for v in extras["state"]["command"][robot])
+    one_hot = "".join("1" if i == style else "0" for i in range(env_aow.NUM_STYLES))
+    out = Image.fromarray(image)
+    draw = ImageDraw.Draw(out)
+    draw.text((4, 2), f"{skill_label(style, phase)}  c_s={one_hot}", fill=(0, 0, 0))
+    draw.text((4, 14), f"cmd vx {vx:+.2f} m/s, yaw {yaw:+.2f} rad/s, t {t:4.1f} s", fill=(0, 0, 0))
+    return np.asarray(out)
+
+
+# ========== the live viewer: PyBullet's GUI, one robot, keys for the selector and the command
+STYLE_KEYS = {ord("1"): env_aow.STYLE_WALK, ord("2"): env_aow.STYLE_DUCK,
+              ord("3"): env_aow.STYLE_STAND, ord("4"): env_aow.STYLE_SIT}
+ARROWS = {pb.B3G_UP_ARROW: ("vx", +0.1), pb.B3G_DOWN_ARROW: ("vx", -0.1),
+          pb.B3G_LEFT_ARROW: ("yaw", +0.1), pb.B3G_RIGHT_ARROW: ("yaw", -0.1)}     # left: turn left
+
+
+def view_key(state: dict, key: int, env_cfg: dict) -> dict:
+    """A key press -> the viewer's new {"style", "vx", "yaw"}: 1-4 the selector (walk, duck,
+    stand, sit), arrows the command in steps of 0.1 within its trained range (two-wheel
+    ranges while standing), space the command to zero; other keys change nothing."""
+    state = dict(state)
+    if key in STYLE_KEYS:
+        state["style"] = STYLE_KEYS[key]
+    elif key == ord(" "):
+        state["vx"] = state["yaw"] = 0.0
+    elif key in ARROWS:
+        name, step = ARROWS[key]
+        state[name] = round(state[name] + step, 6)
+    standing = state["style"] == env_aow.STYLE_STAND
+    for name, walk, nav in (("vx", "cmd_vx", "nav_vx"), ("yaw", "cmd_yaw", "nav_yaw")):
+        lo, hi = env_cfg[nav if standing else walk]
+        state[name] = float(np.clip(state[name], lo, hi))
+    return state
+
+
+def steer(obs: torch.Tensor, state: dict, env_cfg: dict) -> torch.Tensor:
+    """The observation with the viewer's selector and command (the env's duck and sit rules:
+    a duck robot sees (duck_cmd_vx, 0, 0), a sitting one zero)."""
+    obs = obs.clone()
+    cmd = {env_aow.STYLE_DUCK: (env_cfg["duck_cmd_vx"], 0.0), env_aow.STYLE_SIT: (0.0, 0.0)}.get(
+        state["style"], (state["vx"], state["yaw"]))
+    obs[:, 9:12] = torch.tensor([cmd[0], 0.0, cmd[1]]) * torch.from_numpy(env_aow.OBS_SCALES[9:12]).float()
+    obs[:, 56:60] = torch.from_numpy(env_aow.STYLE_ONE_HOT[state["style"]]).float()
+    return obs
+
+
+def view(path: Path, seconds: float = None) -> str:
+    """The policy driving one robot in PyBullet's GUI in real time, steered by keys (view_key),
+    with a line of selector, command and measured speed above it; `seconds`: quit after that."""
+    import os
+    import time
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        raise EvalError("--gui needs a display ($DISPLAY is unset); on a headless machine "
+                        "`make play` renders the GIF instead")
+    act, config, _ = load_policy(path)
+    env_aow.Bullet.mode = pb.GUI
+    try:
+        env = env_for(config, num_envs=1, num_workers=0, task_weights=(1.0, 0.0, 0.0), episode_s=3600.0)
+    except RuntimeError as err:
+        raise EvalError(f"--gui: {err}") from None
+    finally:
+        env_aow.Bullet.mode = pb.DIRECT
+    (world,), env_cfg = env.worlds, vars(env.cfg)
+    p, state, text, obs, steps = world.p, {"style": env_aow.STYLE_WALK, "vx": 0.0, "yaw": 0.0}, -1, env.reset(), 0
+    print("keys: 1 walk, 2 duck, 3 stand up, 4 sit down; arrows: vx and yaw rate; space: stop", file=sys.stderr)
+    while p.isConnected() and (seconds is None or steps * env.dt < seconds):
+        t0 = time.monotonic()
+        for key, event in p.getKeyboardEvents().items():
+            if event & pb.KEY_WAS_TRIGGERED:
+                state = view_key(state, key, env_cfg)
+        obs, _, _, extras = env.step(act(steer(obs, state, env_cfg)))
+        steps += 1
+        speed, yaw_rate = np.linalg.norm(world.lin_w[0, :2]), world.ang_w[0, 2]
+        label = (f"{skill_label(state['style'], int(extras['state']['phase'][0]))}: cmd vx {state['vx']:+.1f} "
+                 f"yaw {state['yaw']:+.1f} | speed {speed:.2f} m/s, yaw rate {yaw_rate:+.2f} rad/s")
+        text = p.addUserDebugText(label, (world.pos[0] + [0, 0, 0.9]).tolist(), textSize=1.2,
+                                  replaceItemUniqueId=text)
+        p.resetDebugVisualizerCamera(2.5, 45.0, -20.0, world.pos[0].tolist())
+        time.sleep(max(0.0, env.dt - (time.monotonic() - t0)))          # real time: 50 Hz
+    env.close()
+    return f"viewer closed after {steps * env.dt:.1f} s"
 
 
 # what the exported policy reads and writes (env_aow.py's module docstring has the table)
@@ -544,6 +643,9 @@ def main(argv=None) -> int:
                        "friction and payload changes -> eval.json's robustness table")
     r.add_argument("--robots", type=int, default=16, help="robots per skill and condition")
     p = sub.add_parser("play", help="scripted selector changes -> play.gif, curves.png, policy.pt")
+    p.add_argument("--gui", action="store_true", help="drive one robot live in PyBullet's window instead "
+                   "(keys 1-4: walk, duck, stand up, sit down; arrows: the command)")
+    p.add_argument("--seconds", type=float, default=None, help="--gui: close after this many seconds")
     for command in (e, r, p):
         command.add_argument("--run-name", default="paper")
         command.add_argument("--checkpoint", default=None, help="a checkpoint.pt or a shipped policy.pt "
@@ -561,6 +663,8 @@ def main(argv=None) -> int:
         elif args.command == "robustness":
             out = None if path.name == "checkpoint.pt" else run_dir
             print(format_robustness(robustness(path, episodes=args.robots, out_dir=out)))
+        elif args.gui:
+            print(view(path, args.seconds))
         else:
             print(play(path, run_dir))
         return 0

@@ -189,3 +189,52 @@ def test_robustness_table_joins_the_skills_table_of_the_same_policy(tmp_path, mo
     assert "robustness" in json.loads((tmp_path / "eval.json").read_text())
     evaluate.write_eval(tmp_path / "eval.json", {"checkpoint": str(policy), "iteration": 1500, "walk": {}})
     assert "robustness" not in json.loads((tmp_path / "eval.json").read_text())
+
+
+def test_viewer_keys_switch_the_skill_and_step_the_command_within_its_range():
+    import pybullet as pb
+    import env_aow
+    cfg = {"cmd_vx": (-1.0, 1.0), "cmd_yaw": (-1.0, 1.0), "nav_vx": (-0.5, 0.5), "nav_yaw": (-0.5, 0.5),
+           "duck_cmd_vx": 0.5}
+    state = {"style": env_aow.STYLE_WALK, "vx": 0.0, "yaw": 0.0}
+    for _ in range(3):
+        state = evaluate.view_key(state, pb.B3G_UP_ARROW, cfg)
+    state = evaluate.view_key(state, pb.B3G_RIGHT_ARROW, cfg)
+    assert state == {"style": env_aow.STYLE_WALK, "vx": pytest.approx(0.3), "yaw": pytest.approx(-0.1)}
+    for _ in range(15):                                                   # 1.8 m/s: held at the range
+        state = evaluate.view_key(state, pb.B3G_UP_ARROW, cfg)
+    assert state["vx"] == 1.0
+    state = evaluate.view_key(state, ord("3"), cfg)                        # stand up: two-wheel range
+    assert state == {"style": env_aow.STYLE_STAND, "vx": 0.5, "yaw": pytest.approx(-0.1)}
+    assert evaluate.view_key(state, ord("x"), cfg) == state               # not a key of the viewer
+    assert evaluate.view_key(state, ord(" "), cfg)["vx"] == 0.0
+    assert [evaluate.view_key(state, ord(k), cfg)["style"] for k in "1243"] == [0, 1, 3, 2]
+    # the policy sees the selector and the command in its observation columns, scaled
+    obs = evaluate.steer(torch_zeros(2), {"style": env_aow.STYLE_STAND, "vx": 0.5, "yaw": -0.4}, cfg)
+    # vx 0.5 x 2, yaw -0.4 x 0.25 (env_aow.OBS_SCALES)
+    np.testing.assert_allclose(obs[:, 9:12].numpy(), [[1.0, 0.0, -0.1]] * 2, rtol=1e-6)
+    assert obs[:, 56:60].tolist() == [[0, 0, 1, 0]] * 2
+    sit = evaluate.steer(torch_zeros(1), {"style": env_aow.STYLE_SIT, "vx": 0.5, "yaw": -0.4}, cfg)
+    assert sit[0, 9:12].tolist() == [0.0, 0.0, 0.0]                       # sitting: no command
+
+
+def torch_zeros(n):
+    import torch
+    return torch.zeros(n, 63)
+
+
+def test_viewer_on_a_headless_machine_is_one_clear_line(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    with pytest.raises(evaluate.EvalError, match=r"needs a display .*make play"):
+        evaluate.view(ROOT / "policies" / "paper" / "policy.pt", seconds=0.1)
+
+
+def test_gif_frames_name_the_skill_selector_command_and_time():
+    import env_aow
+    assert [evaluate.skill_label(s, ph) for s, ph in ((0, 0), (1, 0), (2, 0), (2, 1), (3, 2))] == \
+        ["walk", "duck", "stand up", "drive on two wheels", "sit down"]
+    blank = np.full((60, 200, 3), 255, np.uint8)
+    extras = {"style": np.array([env_aow.STYLE_SIT]),
+              "state": {"phase": np.array([2]), "command": np.array([[0.0, 0.0, 0.0]])}}
+    out = evaluate.labelled(blank, extras, 0, 5.2)
+    assert out.shape == blank.shape and (out[:28] < 128).any() and (out[30:] == 255).all()   # text on top
