@@ -8,6 +8,8 @@ sit-down's touchdown, gentler with the reversed stand-up as its prior.
   eval   fixed-seed episodes of every skill the run trained -> a table and eval.json, with
          a style-fidelity score per style with data (does the policy move like its clips?)
   robustness  every skill under one disturbance at a time (Sec. III-C) -> eval.json's "robustness"
+  export TorchScript, ONNX and policy.json (observation columns and scales, action meaning,
+         joint order, gains, rates) of a checkpoint
   play   a scripted tour of the selector changes -> play.gif, curves.png, policy.pt; with
          --gui a live PyBullet window instead, one robot steered by keys
 
@@ -595,28 +597,66 @@ def view(path: Path, seconds: float = None) -> str:
 
 
 # what the exported policy reads and writes (env_aow.py's module docstring has the table)
-CONTRACT = {
-    "input": "float32 (n, 63) raw observations, in this order and scale: 0-2 base linear velocity "
-             "(base frame) x2, 3-5 base angular velocity x0.25, 6-8 gravity direction (base frame), "
-             "9-11 command vx, vy, yaw rate x(2, 2, 0.25), 12-23 leg joint positions minus the default "
-             "pose, 24-39 16 joint velocities x0.05, 40-55 the last actions, 56-59 one-hot style "
-             "selector (walk, duck, stand, sit), 60-62 duck only: goal, table front, table back minus x",
-    "output": "float32 (n, 16) mean actions, joint order LF RF LH RH x (HAA HFE KFE WHEEL): leg "
-              "targets q0 + 0.5 a (PD kp 80, kd 2, 80 Nm), wheel speeds 10 a rad/s; clip to +-10",
-    "rate_hz": 50}
+OBS_COLUMNS = [((0, 3), "base linear velocity, base frame (m/s)"), ((3, 6), "base angular velocity, base frame (rad/s)"),
+               ((6, 9), "gravity direction, base frame"), ((9, 12), "command vx, vy (m/s), yaw rate (rad/s)"),
+               ((12, 24), "leg joint positions minus the default pose (rad), joint order without wheels"),
+               ((24, 40), "16 joint velocities (rad/s), joint order"), ((40, 56), "the last actions"),
+               ((56, 60), "one-hot style selector: walk, duck, stand, sit"),
+               ((60, 63), "duck only, else 0: goal, table front, table back minus base x (world, m)")]
 
 
-def export_policy(checkpoint: Path, out_dir: Path) -> Path:
-    """policy.pt (TorchScript: raw obs -> mean action, normaliser inside) and policy.json
-    (the run's settings, its iteration and CONTRACT) of a checkpoint, into out_dir."""
+def contract(config: dict) -> dict:
+    """What the exported policy reads and writes, with the run's own gains and scales."""
+    env = {**vars(env_aow.EnvConfig()), **config["env"]}
+    legs = [name for i, name in enumerate(md.JOINT_NAMES) if env_aow.IS_LEG[i]]
+    return {
+        "input": "float32 (n, 63) raw observations; column i is the physical value times scale[i]",
+        "observation": [{"columns": list(cols), "meaning": what,
+                         "scale": env_aow.OBS_SCALES[cols[0]:cols[1]].tolist()} for cols, what in OBS_COLUMNS],
+        "output": "float32 (n, 16) mean actions in joint order; clip to +-clip_actions",
+        "action": {"legs": "position target q0 + action_scale * a (rad) for a PD torque loop at the physics rate",
+                   "wheels": "velocity target wheel_vel_scale * a (rad/s)",
+                   "action_scale": env["action_scale"], "wheel_vel_scale": env["wheel_vel_scale"],
+                   "clip_actions": env["clip_actions"]},
+        "joint_order": list(md.JOINT_NAMES), "leg_joints": legs, "default_pose_rad": env_aow.Q0.tolist(),
+        "pd": {"kp": env["kp"], "kd": env["kd"], "leg_torque_limit_Nm": env["leg_torque_limit"],
+               "wheel_torque_limit_Nm": env["wheel_torque_limit"]},
+        "rate_hz": round(1 / (env_aow.World.PHYS_DT * env_aow.World.DECIMATION)),
+        "physics_hz": round(1 / env_aow.World.PHYS_DT)}
+
+
+def export_policy(checkpoint: Path, out_dir: Path, onnx: bool = False) -> Path:
+    """policy.pt (TorchScript: raw obs -> mean action, normaliser inside, no autograd),
+    with onnx policy.onnx of the same, and policy.json (the run's settings, its iteration,
+    its contract) of a checkpoint, into out_dir."""
     state, config = load_run(checkpoint)
     out_dir.mkdir(parents=True, exist_ok=True)
     agent = agent_from(state, config)
     export_actor(agent, str(out_dir / "policy.pt"))
+    if onnx:
+        export_onnx(out_dir / "policy.pt", out_dir / "policy.onnx")
     std = agent.actor_critic.log_std.detach().exp().tolist()     # the noise training sampled with
-    (out_dir / "policy.json").write_text(json.dumps({"iteration": state["iteration"], **CONTRACT,
+    (out_dir / "policy.json").write_text(json.dumps({"iteration": state["iteration"], **contract(config),
                                                      "action_std": std, "config": config}, indent=2))
     return out_dir / "policy.pt"
+
+
+def export_onnx(torchscript: Path, out: Path) -> Path:
+    """The TorchScript actor as ONNX (opset 17, any batch size: input "obs", output "actions");
+    needs the onnx package (requirements.txt)."""
+    import warnings
+    try:
+        import onnx
+    except ImportError:
+        raise EvalError("export --onnx needs the onnx package: pip install -r requirements.txt") from None
+    module = torch.jit.load(str(torchscript))
+    with warnings.catch_warnings():                     # the TorchScript-based exporter is deprecated
+        warnings.simplefilter("ignore")
+        torch.onnx.export(module, (torch.zeros(1, env_aow.NUM_OBS),), str(out), dynamo=False, opset_version=17,
+                          input_names=["obs"], output_names=["actions"],
+                          dynamic_axes={"obs": {0: "n"}, "actions": {0: "n"}})
+    onnx.checker.check_model(onnx.load(str(out)))
+    return out
 
 
 SHIPPED = ROOT / "policies" / "paper" / "policy.pt"
@@ -646,7 +686,10 @@ def main(argv=None) -> int:
     p.add_argument("--gui", action="store_true", help="drive one robot live in PyBullet's window instead "
                    "(keys 1-4: walk, duck, stand up, sit down; arrows: the command)")
     p.add_argument("--seconds", type=float, default=None, help="--gui: close after this many seconds")
-    for command in (e, r, p):
+    x = sub.add_parser("export", help="policy.pt (TorchScript), policy.onnx and policy.json (the contract) "
+                       "of a checkpoint, for deployment")
+    x.add_argument("--out", required=True, help="folder to write into (created)")
+    for command in (e, r, p, x):
         command.add_argument("--run-name", default="paper")
         command.add_argument("--checkpoint", default=None, help="a checkpoint.pt or a shipped policy.pt "
                              "(default: runs/<run-name>/checkpoint.pt; for paper without one, "
@@ -663,6 +706,12 @@ def main(argv=None) -> int:
         elif args.command == "robustness":
             out = None if path.name == "checkpoint.pt" else run_dir
             print(format_robustness(robustness(path, episodes=args.robots, out_dir=out)))
+        elif args.command == "export":
+            if path.name != "checkpoint.pt":
+                raise EvalError(f"export: {path} is not a checkpoint.pt (a shipped policy is exported already)")
+            out = Path(args.out)
+            export_policy(path, out, onnx=True)
+            print(f"wrote {out / 'policy.pt'}, {out / 'policy.onnx'}, {out / 'policy.json'}")
         elif args.gui:
             print(view(path, args.seconds))
         else:

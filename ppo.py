@@ -537,4 +537,5 @@ def export_actor(ppo: PPO, path: str) -> None:
     alone, no project code needed, and call it on raw (n, O) observations."""
     ac = ppo.actor_critic
     module = _DeployedActor(copy.deepcopy(ac.normalizer), copy.deepcopy(ac.actor)).cpu().eval()
+    module.requires_grad_(False)                 # inference: plain tensors out, no autograd graph
     torch.jit.script(module).save(path)

@@ -238,3 +238,36 @@ def test_gif_frames_name_the_skill_selector_command_and_time():
               "state": {"phase": np.array([2]), "command": np.array([[0.0, 0.0, 0.0]])}}
     out = evaluate.labelled(blank, extras, 0, 5.2)
     assert out.shape == blank.shape and (out[:28] < 128).any() and (out[30:] == 255).all()   # text on top
+
+
+def test_export_writes_torchscript_onnx_and_a_contract_that_agree(tmp_path):
+    """A fresh PPO agent saved as a checkpoint, exported: ONNX (the onnx package's reference
+    evaluator) and TorchScript give the same actions on random observations."""
+    import json
+    import onnx
+    import torch
+    from onnx.reference import ReferenceEvaluator
+    import multiamp
+    from ppo import PPO
+    cfg = multiamp.build_config("smoke")[0]
+    cfg.env = {**multiamp.env_defaults(), **cfg.env}
+    agent = PPO(63, 16, 1, cfg.ppo)
+    agent.actor_critic.normalizer.update(torch.randn(64, 63) * 3 + 1)   # a normaliser that does something
+    from dataclasses import asdict
+    torch.save({"iteration": 7, "ppo": agent.state_dict(), "config": asdict(cfg)}, tmp_path / "checkpoint.pt")
+    assert evaluate.main(["export", "--checkpoint", str(tmp_path / "checkpoint.pt"), "--out", str(tmp_path / "x")]) == 0
+    script = torch.jit.load(str(tmp_path / "x" / "policy.pt"))
+    obs = torch.randn(5, 63) * 2
+    actions = script(obs)
+    assert not actions.requires_grad                                     # inference: plain tensors
+    onnx_actions = ReferenceEvaluator(onnx.load(str(tmp_path / "x" / "policy.onnx"))).run(None, {"obs": obs.numpy()})[0]
+    np.testing.assert_allclose(onnx_actions, actions.numpy(), rtol=1e-4, atol=1e-5)
+    about = json.loads((tmp_path / "x" / "policy.json").read_text())
+    assert about["iteration"] == 7 and about["rate_hz"] == 50 and about["physics_hz"] == 200
+    assert about["pd"] == {"kp": 80.0, "kd": 2.0, "leg_torque_limit_Nm": 80.0, "wheel_torque_limit_Nm": 40.0}
+    assert about["joint_order"][:4] == ["LF_HAA", "LF_HFE", "LF_KFE", "LF_WHEEL"] and len(about["leg_joints"]) == 12
+    columns = [c for entry in about["observation"] for c in range(*entry["columns"])]
+    assert columns == list(range(63))                                    # every column described once
+    scales = {tuple(e["columns"]): e["scale"] for e in about["observation"]}
+    assert scales[(9, 12)] == [2.0, 2.0, 0.25] and scales[(24, 40)] == [0.05] * 16
+    assert about["action"]["action_scale"] == 0.5 and about["action"]["wheel_vel_scale"] == 10.0
