@@ -271,3 +271,12 @@ def test_export_writes_torchscript_onnx_and_a_contract_that_agree(tmp_path):
     scales = {tuple(e["columns"]): e["scale"] for e in about["observation"]}
     assert scales[(9, 12)] == [2.0, 2.0, 0.25] and scales[(24, 40)] == [0.05] * 16
     assert about["action"]["action_scale"] == 0.5 and about["action"]["wheel_vel_scale"] == 10.0
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not __import__("shutil").which("xvfb-run"), reason="no virtual display (xvfb-run) here")
+def test_viewer_opens_a_window_on_a_virtual_display_and_closes():
+    proc = subprocess.run(["xvfb-run", "-a", sys.executable, "evaluate.py", "play", "--gui", "--seconds", "0.2",
+                           "--checkpoint", str(ROOT / "policies" / "paper" / "policy.pt")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and "viewer closed after 0.2 s" in proc.stdout, proc.stderr[-1500:]
