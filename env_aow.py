@@ -51,8 +51,11 @@ sends nothing for worker_timeout_s makes the env stop every worker and raise Wor
 it, its pid and how it ended; close() never hangs. Builds of >= 1024 robots report progress on
 stderr.
 
-Left out: rough terrain and its curriculum (a plane; see World._derive_state), the learned
-actuator network (a first-order lag with latency stands in), GPU simulation.
+Rough terrain (terrain, off by default): walk robots on tiles of bumps beside the grid, a
+level per robot moved by Rudin et al.'s curriculum; phi's base height is taken above the
+ground under the base; the observation stays blind (no height scan).
+Left out: the learned actuator network (a first-order lag with latency stands in), terrain
+types beyond bumps (slopes, stairs), GPU simulation.
 Imports: numpy, torch (interface only), pybullet, the standard library, motion_data (phi).
 Dimensions: N robots, n of one world, O = 63 obs, A = J = 16 actions/joints, L = 12 leg joints,
 P = 50 phi columns, C = 57 motion-frame columns.
@@ -167,6 +170,12 @@ class EnvConfig:
     timed_push_prob: float = 0.5            # per stand-up episode (chosen: half stand up unkicked)
     timed_push_vel: float = 0.5             # m/s (chosen: half the random kick)
     sit_dof_vel_legs_only: bool = False     # Table II's r_dof_vel over the 12 leg joints (D16: all 16)
+    terrain: bool = False                   # Sec. III-C: walk robots on rough tiles (World._build_terrain)
+    terrain_levels: int = 10                # legged_gym num_rows
+    terrain_tile_m: float = 8.0             # legged_gym terrain_length
+    terrain_bump_m: float = 0.05            # bump amplitude of the hardest level (legged_gym's rough 0.05)
+    terrain_curriculum: bool = True         # Rudin et al.: up a level after a long walk, down after a short one
+    terrain_start_level: int = 5            # legged_gym max_init_terrain_level (curriculum off: every robot's)
     randomize_friction: bool = False        # wheels' friction, drawn per episode
     friction_range: tuple = (0.5, 1.25)     # legged_gym
     randomize_payload: bool = False         # mass added to the base, per episode
@@ -262,7 +271,11 @@ def check_config(cfg: EnvConfig) -> None:
                      (not 0 <= cfg.timed_push_alpha_min_deg < cfg.timed_push_alpha_deg <= 90,
                       "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),
                      (cfg.vel_limit_start <= 0 or cfg.vel_limit_iters < 0,
-                      "vel_limit_start must be > 0 and vel_limit_iters >= 0")):
+                      "vel_limit_start must be > 0 and vel_limit_iters >= 0"),
+                     (cfg.terrain and not (cfg.terrain_levels >= 1 and 0 <= cfg.terrain_start_level < cfg.terrain_levels
+                                           and cfg.terrain_tile_m >= 2 and cfg.terrain_bump_m >= 0),
+                      "terrain needs terrain_levels >= 1, 0 <= terrain_start_level < terrain_levels, "
+                      "terrain_tile_m >= 2, terrain_bump_m >= 0")):
         if bad:
             raise ValueError(f"EnvConfig: {msg} (task_weights {cfg.task_weights}, num_envs {cfg.num_envs})")
 
@@ -365,7 +378,7 @@ class World:
         self.task_style = TASK_STYLE[self.tasks]                  # (n,) outside prefix and sit
         self.rng = np.random.default_rng(seed)
         # the pushes' own stream: switching them on leaves every other draw as it was
-        self.push_rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+        self.push_rng, terrain_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
         self.vel_factor = 1.0                    # the velocity limits' curriculum factor (AowEnv)
         self.n, self.dt = len(ids), self.PHYS_DT * self.DECIMATION
         # the configured durations in policy steps
@@ -376,6 +389,9 @@ class World:
         self.p = Bullet()
         self._build_scene()
         self._allocate_state()
+        self.terrain, self.level = None, np.zeros(self.n, int)      # level: of the walk robots' tiles
+        if cfg.terrain:
+            self._build_terrain(terrain_rng)
         # init_frames: task -> (frames (F, C), prob) of reference-state init
         self.init_frames = {}
         # CPU seconds in stepSimulation, the leg PD loop, the state read, all of step (bench)
@@ -434,7 +450,8 @@ class World:
 
     def _index_bodies(self):
         """robot_of: Bullet body id -> robot index (-1: the ground, a table)."""
-        self.robot_of = np.full(max(self.bodies + self.tables.tolist() + [self.plane]) + 1, -1)
+        self.grounds = [self.plane] + ([self.terrain] if getattr(self, "terrain", None) is not None else [])
+        self.robot_of = np.full(max(self.bodies + self.tables.tolist() + self.grounds) + 1, -1)
         self.robot_of[self.bodies] = np.arange(self.n)
 
     def _allocate_state(self):
@@ -457,6 +474,79 @@ class World:
     def timer(self, name) -> CpuTimer:
         """`with self.timer("sim"):` adds the block's CPU seconds to that bench timer."""
         return self.timers[name]
+
+    # ----------------------------------------------------------------- rough terrain (Sec. III-C)
+    def _build_terrain(self, rng):
+        """legged_gym's terrain, in one heightfield beside the robots' grid: a row of
+        terrain_levels square tiles, level k with smooth random bumps of k / (levels - 1) x
+        terrain_bump_m (noise on a 0.5 m lattice, interpolated to 0.1 m cells), never below the
+        plane. Walk robots start on their level's tile centre (robots of a world pass through
+        each other); duck and stand-up robots stay on the flat plane (chosen: their skills are
+        not locomotion). A level is drawn in 0..terrain_start_level (curriculum off: that level)."""
+        cfg, res = self.cfg, 0.1
+        cells = int(round(cfg.terrain_tile_m / res))
+        coarse = int(round(cfg.terrain_tile_m / 0.5)) + 1
+        fine = np.linspace(0, coarse - 1, cells)
+        tiles = []
+        for k in range(cfg.terrain_levels):
+            amp = cfg.terrain_bump_m * k / max(cfg.terrain_levels - 1, 1)
+            lattice = rng.uniform(-amp, amp, (coarse, coarse))
+            rows = np.array([np.interp(fine, np.arange(coarse), row) for row in lattice])       # (coarse, cells)
+            tiles.append(np.array([np.interp(fine, np.arange(coarse), col) for col in rows.T]).T + amp)
+        self.heights = np.concatenate(tiles, 0)                     # (levels x cells, cells), x then y
+        self.terrain_x0 = -cfg.terrain_tile_m * cfg.terrain_levels - 10.0   # left of the grid (x < 0)
+        nx, ny = self.heights.shape
+        shape = self.p.createCollisionShape(pb.GEOM_HEIGHTFIELD, meshScale=[res, res, 1.0],
+                                            heightfieldData=self.heights.flatten(order="F").tolist(),
+                                            numHeightfieldRows=nx, numHeightfieldColumns=ny)
+        # Bullet centres a heightfield between its lowest and highest point
+        centre = [self.terrain_x0 + (nx - 1) * res / 2, (ny - 1) * res / 2, (self.heights.max() + self.heights.min()) / 2]
+        self.terrain = self.p.createMultiBody(0, shape, basePosition=centre)
+        self.p.changeDynamics(self.terrain, -1, lateralFriction=1.0)
+        self.p.setCollisionFilterGroupMask(self.terrain, -1, GROUP_GROUND, 0x7FFFFFFF)
+        top = cfg.terrain_start_level
+        self.level = np.where(self.tasks == TASK_WALK, rng.integers(0, top + 1, self.n) if cfg.terrain_curriculum
+                              else top, 0)
+        self._index_bodies()
+
+    def tile_centre(self, level) -> np.ndarray:
+        """The world position of a level's tile centre, on the plane's z = 0. (3,)"""
+        return np.array([self.terrain_x0 + (level + 0.5) * self.cfg.terrain_tile_m, self.cfg.terrain_tile_m / 2, 0.0])
+
+    def ground_height(self, xy: np.ndarray, reach: float = 0.0) -> np.ndarray:
+        """The ground's height under world points xy (n, 2), bilinear in the heightfield; with
+        reach, the highest cell within it; 0 off the terrain (the plane). (n,)"""
+        if self.terrain is None:
+            return np.zeros(len(xy))
+        h, res = self.heights, 0.1
+        i, j = (xy[:, 0] - self.terrain_x0) / res, xy[:, 1] / res
+        out = np.zeros(len(xy))
+        inside = (i >= 0) & (i <= h.shape[0] - 1) & (j >= 0) & (j <= h.shape[1] - 1)
+        for k in np.flatnonzero(inside):
+            if reach:
+                r = int(np.ceil(reach / res))
+                out[k] = h[max(int(i[k]) - r, 0):int(i[k]) + r + 2, max(int(j[k]) - r, 0):int(j[k]) + r + 2].max()
+                continue
+            i0, j0 = min(int(i[k]), h.shape[0] - 2), min(int(j[k]), h.shape[1] - 2)
+            fi, fj = i[k] - i0, j[k] - j0
+            out[k] = (h[i0, j0] * (1 - fi) * (1 - fj) + h[i0 + 1, j0] * fi * (1 - fj)
+                      + h[i0, j0 + 1] * (1 - fi) * fj + h[i0 + 1, j0 + 1] * fi * fj)
+        return out
+
+    def _update_levels(self, tr: Transition):
+        """Rudin et al.'s game-inspired curriculum, as legged_gym: a walk robot whose episode
+        ends a level up if it got further than half a tile from its start, down if it covered
+        less than half its commanded distance or fell; within 0..terrain_levels - 1."""
+        walk = tr.ended[self.tasks[tr.ended] == TASK_WALK]
+        far = np.linalg.norm(self.pos[walk, :2] - self.origin[walk, :2], axis=1)
+        asked = np.linalg.norm(self.cmd_base[walk, :2], axis=1) * self.ep_step[walk] * self.dt
+        up = far > self.cfg.terrain_tile_m / 2
+        down = ((far < 0.5 * asked) | tr.failed[walk]) & ~up
+        self.level[walk] = np.clip(self.level[walk] + up - down, 0, self.cfg.terrain_levels - 1)
+
+    def terrain_levels(self) -> np.ndarray:
+        """The tile levels of this world's walk robots."""
+        return self.level[self.tasks == TASK_WALK]
 
     # ----------------------------------------------------------------- reading the state
     def _read(self, idx, contacts=True):
@@ -489,7 +579,7 @@ class World:
             robot = self.robot_of[body]                                      # -1: not a robot
             wanted = (robot >= 0) & np.isin(robot, idx)
             robot, other, link, f = robot[wanted], other[wanted], link[wanted], force[wanted]
-            on_ground = other == self.plane
+            on_ground = np.isin(other, self.grounds)
             self.ground[robot[on_ground], link[on_ground] + 1] = True
             self.table_c[robot[other == self.tables[robot]]] = True
             front = on_ground & np.isin(link, FRONT_WHEELS)
@@ -502,7 +592,7 @@ class World:
         self.lin_b = np.einsum("nij,nj->ni", rt, self.lin_w)                 # (n, 3)
         self.ang_b = np.einsum("nij,nj->ni", rt, self.ang_w)
         self.grav_b = -self.rot[:, 2, :]                                     # R^T (0, 0, -1)
-        self.height = self.pos[:, 2]             # (n,) flat ground at z = 0 (terrain: subtract here)
+        self.height = self.pos[:, 2] - self.ground_height(self.pos[:, :2])   # (n,) above the ground below
         self.wheel_b = np.einsum("nij,nkj->nki", rt, self.wheel_w - self.pos[:, None]).reshape(self.n, 12)
         self.alpha = alpha_angle(self.rot)
         self.base_c, self.leg_c = self.ground[:, TRUNK_COLS].any(1), self.ground[:, LEG_COLS].any(1)
@@ -566,6 +656,8 @@ class World:
 
     def _reset_robot(self, robot):
         """One robot's new episode in Bullet: start state, friction and payload, episode times."""
+        if self.terrain is not None and self.tasks[robot] == TASK_WALK:      # onto its level's tile
+            self.origin[robot] = self.tile_centre(self.level[robot])
         from_frame, start = self._start_state(self.tasks[robot])
         self._place(robot, *start)
         self._randomize_dynamics(robot)
@@ -593,9 +685,10 @@ class World:
         p, body, origin = self.p, self.bodies[robot], self.origin[robot]
         p.resetBasePositionAndOrientation(body, origin + [0, 0, 2], quat)
         p.resetJointStatesMultiDof(body, ALL_JOINTS, [[v] for v in q], [[v] for v in qd])
-        # lift the base so that the lowest wheel starts 5 mm above the ground
+        # lift the base so that the lowest wheel starts 5 mm above the ground (the highest bump
+        # within 1 m on terrain)
         wheel_z = min(link[0][2] for link in p.getLinkStates(body, WHEEL_JOINTS.tolist(), 0, 1))
-        z = max(z, 2 - wheel_z + WHEEL_RADIUS + 0.005)
+        z = max(z, 2 - wheel_z + WHEEL_RADIUS + 0.005) + self.ground_height(origin[None, :2], reach=1.0)[0]
         p.resetBasePositionAndOrientation(body, origin + [0, 0, z], quat)
         p.resetBaseVelocity(body, lin, ang)
 
@@ -630,6 +723,8 @@ class World:
         blown-up ones in a new body. -> (n, O)"""
         for robot in np.flatnonzero(tr.blown):
             self._reload(robot)
+        if self.terrain is not None and self.cfg.terrain_curriculum:
+            self._update_levels(tr)
         return self.reset(tr.ended) if len(tr.ended) else self._obs()
 
     # ----------------------------------------------------------------- one policy step
@@ -1088,14 +1183,17 @@ class AowEnv:
         """Sec. III-C's joint-velocity termination, loose at first: the limits x a factor falling
         linearly from vel_limit_start at iteration 0 to 1 at vel_limit_iters. Called by the
         training loop before each iteration (an env never told runs at the limits themselves).
-        -> what to log: {} without a curriculum"""
-        cfg = self.cfg
-        if not cfg.joint_vel_termination or cfg.vel_limit_iters == 0:
-            return {}
-        done = min(1.0, iteration / cfg.vel_limit_iters)
-        factor = cfg.vel_limit_start + (1.0 - cfg.vel_limit_start) * done
-        self._call("set_vel_factor", [(factor,)] * len(self.robots_of_world))
-        return {"env/leg_vel_limit": factor * cfg.leg_vel_limit}
+        With terrain, the walk robots' mean tile level too. -> what to log: {} without either"""
+        cfg, out = self.cfg, {}
+        if cfg.joint_vel_termination and cfg.vel_limit_iters > 0:
+            done = min(1.0, iteration / cfg.vel_limit_iters)
+            factor = cfg.vel_limit_start + (1.0 - cfg.vel_limit_start) * done
+            self._call("set_vel_factor", [(factor,)] * len(self.robots_of_world))
+            out["env/leg_vel_limit"] = factor * cfg.leg_vel_limit
+        if cfg.terrain:                          # the terrain curriculum's state, for the log
+            levels = np.concatenate(self._call("terrain_levels"))
+            out["env/terrain_level"] = float(levels.mean()) if len(levels) else 0.0
+        return out
 
     def frames(self) -> np.ndarray:
         """(N, C) the current state of every robot as motion frames (FRAME_SLICES)."""

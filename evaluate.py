@@ -87,8 +87,9 @@ def load_policy(path: Path):
 
 
 # what a training run may randomise, switched off for the evaluation (the robustness table
-# switches them on one at a time)
-CALM = {"pushes": False, "timed_pushes": False, "randomize_friction": False, "randomize_payload": False}
+# switches them on one at a time); the plane instead of terrain
+CALM = {"pushes": False, "timed_pushes": False, "randomize_friction": False, "randomize_payload": False,
+        "terrain": False}
 
 
 def env_config(config: dict, **env_overrides) -> "env_aow.EnvConfig":
@@ -388,6 +389,9 @@ ROBUSTNESS = {                           # condition -> env overrides, one distu
     "friction_1.25": {"wheel_friction": 1.25},
     "payload_-5kg": {"randomize_payload": True, "payload_range": (-5.0, -5.0)},
     "payload_+5kg": {"randomize_payload": True, "payload_range": (5.0, 5.0)},
+    # the walk on every third terrain level (duck and stand-up stay on the plane, env_aow)
+    **{f"terrain_level_{k}": {"terrain": True, "terrain_curriculum": False, "terrain_start_level": k}
+       for k in (0, 3, 6, 9)},
 }
 
 
@@ -401,12 +405,13 @@ def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path 
     rows = {}
     for condition, overrides in ROBUSTNESS.items():
         row = rows[condition] = {}
+        on_plane = not overrides.get("terrain")          # terrain: the walk alone is on it
         if weight["walk"] > 0:
             walk = walk_metrics(*skill_episodes(act, config, "walk", episodes, seed, **overrides))
             row.update(walk_error_m_s=walk["lin_vel_error_m_s"], walk_falls=walk["fall_rate"])
-        if weight["duck"] > 0:
+        if weight["duck"] > 0 and on_plane:
             row["duck"] = duck_metrics(*skill_episodes(act, config, "duck", episodes, seed, **overrides))["success_rate"]
-        if weight["standup"] > 0:
+        if weight["standup"] > 0 and on_plane:
             stand, sit = standup_metrics(*skill_episodes(act, config, "standup", episodes, seed,
                                                          sit_time_s=(5.0, 5.0), **overrides))
             row.update(standup=stand["success_rate"], sitdown=sit["success_rate"])
@@ -422,7 +427,7 @@ def format_robustness(rows: dict) -> str:
     columns = list(next(v for v in rows.values() if isinstance(v, dict)))
     lines = [f"robustness ({rows['robots']} robots per skill and condition): success rates, the walk's error",
              f"  {'condition':16s} " + " ".join(f"{c:>14s}" for c in columns)]
-    lines += [f"  {name:16s} " + " ".join(f"{row[c]:14.3f}" for c in columns)
+    lines += [f"  {name:16s} " + " ".join(f"{row[c]:14.3f}" if c in row else f"{'-':>14s}" for c in columns)
               for name, row in rows.items() if isinstance(row, dict)]
     return "\n".join(lines)
 

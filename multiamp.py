@@ -21,8 +21,8 @@ Settings: the dataclasses hold the sources' defaults (paper, legged_gym, AMP_for
 PRESETS holds every change a preset makes, as data, each with its reason and the number of
 its item in the README's "Deviations from the paper" (D<n>). Commands: `train` (a preset,
 then evaluate.py's table) and `show` (every setting that would run, and its source).
-Left out: rough terrain and its curriculum (Sec. III-C), the learned actuator network
-(env_aow.py has a simple drive model instead), multi-GPU simulation.
+Left out: the learned actuator network (env_aow.py has a simple drive model instead),
+multi-GPU simulation.
 Imports: numpy, torch, tqdm and the project's concept files (evaluate.py after training).
 """
 from __future__ import annotations
@@ -115,10 +115,10 @@ PRESETS = {
     }},
     "paper": {"base": "all", "about": "`make train`: `all` for 1400 iterations",
               "set": {"iterations": (1400, "D14: at 1000 the stand-up was still being learned")}},
-    # Sec. III-C's robustness measures on top of `paper` (rough terrain not yet): `paper` once
-    # it meets the skill targets with them
+    # Sec. III-C's robustness measures on top of `paper`: `paper` once it meets the skill
+    # targets with them
     "robust": {"base": "paper", "about": "`paper` with Sec. III-C: pushes, timed pushes, drive model, "
-                                         "joint-velocity termination", "set": {
+                                         "joint-velocity termination, rough terrain", "set": {
         "env.pushes": (True, "Sec. III-C: random disturbances"),
         "env.push_interval_s": (7.5, "legged_gym's 15 s of 20 s episodes, scaled to our 10 s"),
         "env.timed_pushes": (True, "Sec. III-C: the stand-up's critical phase, the worst direction"),
@@ -130,6 +130,7 @@ PRESETS = {
         "env.sit_dof_vel_legs_only": (True, "Table II: r_dof_vel without the wheels"),
         "env.randomize_friction": (True, "legged_gym's domain randomisation"),
         "env.randomize_payload": (True, "legged_gym's domain randomisation"),
+        "env.terrain": (True, "Sec. III-C: rough terrain, Rudin et al.'s curriculum (the walk)"),
     }},
     "no_sit_prior": {"base": "paper", "about": "`paper` with a data-free sit-down (Sec. III-B's baseline)",
                      "set": {"clips": ({"walk": WALK_CLIPS, "duck": DUCK_CLIPS}, "no sit-down data")}},

@@ -686,3 +686,52 @@ def test_sit_dof_vel_over_the_legs_only_as_table_two_writes_it():
         # legs: 2^2 = 4; all 16 joints: 4 + 4 x 10^2 = 404; the term is weight x dt x that
         assert tr.terms["sit_dof_vel"][0] == pytest.approx(-0.015 * 0.02 * expect, rel=1e-5)
         env.close()
+
+
+def test_terrain_tiles_heights_and_the_base_height_above_them():
+    env = make(n=2, weights=(1, 0, 1), terrain=True, terrain_levels=3, terrain_tile_m=4.0, terrain_bump_m=0.1,
+               terrain_curriculum=False, terrain_start_level=2, sit_time_s=(5.0, 5.0))
+    env.reset()
+    (w,) = env.worlds
+    assert w.heights.shape == (120, 40)                          # 3 tiles of 4 m at 0.1 m, in a row
+    assert np.ptp(w.heights[:40]) == 0 and w.heights.min() >= 0  # level 0 flat; never below the plane
+    assert 0.05 < np.ptp(w.heights[80:]) <= 0.2                 # level 2: bumps of +-0.1 m
+    # bilinear by hand on a known field: heights 0, 1 / 2, 3 at the corners of the first cell
+    saved, w.heights = w.heights, np.array([[0.0, 1.0], [2.0, 3.0]])
+    x0 = w.terrain_x0
+    # at (0.25, 0.5) of the cell: 0 x .75 x .5 + 2 x .25 x .5 + 1 x .75 x .5 + 3 x .25 x .5 = 1.0
+    np.testing.assert_allclose(w.ground_height(np.array([[x0 + 0.025, 0.05], [x0 - 1.0, 0.05]])), [1.0, 0.0])
+    w.heights = saved
+    # the walk robot stands on its level's tile, its phi height above the ground under it;
+    # the stand-up robot on the plane
+    assert w.origin[0, 0] == pytest.approx(x0 + 2.5 * 4.0) and w.origin[1, 0] >= 0
+    for _ in range(25):
+        env.step(zeros(env))
+    ground = w.ground_height(w.pos[:, :2])
+    assert ground[0] > 0 and ground[1] == 0
+    np.testing.assert_allclose(w.height, w.pos[:, 2] - ground)
+    assert 0.4 < w.height[0] < 0.8 and not w.base_c[0]          # on its wheels, on the bumps
+    assert env.update_curriculum(0) == {"env/terrain_level": 2.0}
+    env.close()
+
+
+def test_terrain_curriculum_moves_a_robot_up_after_a_long_walk_and_down_after_a_short_one():
+    env = make(n=3, weights=(1, 0, 0), terrain=True, terrain_levels=4, terrain_tile_m=4.0,
+               terrain_start_level=1)
+    env.reset()
+    (w,) = env.worlds
+    w.level[:] = [1, 1, 3]
+    w.cmd_base[:] = [1.0, 0.0, 0.0]
+    w.ep_step[:] = 100                                           # 2 s at 1 m/s: 2 m asked for
+    w.pos[:, :2] = w.origin[:, :2] + [[2.5, 0.0], [0.5, 0.0], [3.0, 0.0]]  # > 2 m (half a tile), < 1 m, > 2 m
+    tr = env_aow.Transition(actions=None, nonfinite=None, ep_step=None, style=None, prefix=None, phi=None)
+    tr.ended, tr.failed = np.arange(3), np.zeros(3, bool)
+    w._update_levels(tr)
+    assert w.level.tolist() == [2, 0, 3]                         # up, down, the top level held
+    tr.failed[:] = True
+    w.pos[:, :2] = w.origin[:, :2] + [[0.5, 0.0]] * 3
+    w._update_levels(tr)
+    assert w.level.tolist() == [1, 0, 2]                         # a fall: down, never below 0
+    env.close()
+    with pytest.raises(ValueError, match="terrain_start_level"):
+        make(n=1, weights=(1, 0, 0), terrain=True, terrain_levels=3, terrain_start_level=3)

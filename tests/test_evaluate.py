@@ -155,9 +155,9 @@ def test_style_score_tells_apart_only_what_differs_above_the_floors():
 def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     import json
     config = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())["config"]
-    trained = {**config, "env": {**config["env"], "pushes": True, "randomize_friction": True}}
+    trained = {**config, "env": {**config["env"], "pushes": True, "randomize_friction": True, "terrain": True}}
     calm = evaluate.env_config(trained, num_envs=2)
-    assert not (calm.pushes or calm.timed_pushes or calm.randomize_friction or calm.randomize_payload)
+    assert not (calm.pushes or calm.timed_pushes or calm.randomize_friction or calm.randomize_payload or calm.terrain)
     changed = {}
     for name, overrides in evaluate.ROBUSTNESS.items():
         cfg = vars(evaluate.env_config(trained, num_envs=2, **overrides))
@@ -167,7 +167,9 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
                        "actuator_model": {"actuator_model": True} if not calm.actuator_model else {},
                        "friction_0.5": {"wheel_friction": 0.5}, "friction_1.25": {"wheel_friction": 1.25},
                        "payload_-5kg": {"randomize_payload": True, "payload_range": (-5.0, -5.0)},
-                       "payload_+5kg": {"randomize_payload": True, "payload_range": (5.0, 5.0)}}
+                       "payload_+5kg": {"randomize_payload": True, "payload_range": (5.0, 5.0)},
+                       **{f"terrain_level_{k}": {"terrain": True, "terrain_curriculum": False,
+                                                 "terrain_start_level": k} for k in (0, 3, 6, 9)}}
 
 
 def test_robustness_table_joins_the_skills_table_of_the_same_policy(tmp_path, monkeypatch):
