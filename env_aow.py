@@ -1231,11 +1231,12 @@ class AowEnv:
         self.worlds = []
 
 
-def bench(sizes=(64, 256), steps=100, action_std=0.5):
-    """Policy steps/s, random actions, all cores. step_share: CPU time in stepSimulation / in
-    World.step. The CPU-time rate: the wall-clock rate with the cores to ourselves."""
+def bench(sizes=(64, 256), steps=100, action_std=0.5, **settings):
+    """Policy steps/s, random actions, all cores, EnvConfig's defaults and settings (bench
+    --terrain: terrain=True). step_share: CPU time in stepSimulation / in World.step. The
+    CPU-time rate: the wall-clock rate with the cores to ourselves."""
     for n in sizes:
-        env = AowEnv(EnvConfig(num_envs=n))
+        env = AowEnv(EnvConfig(num_envs=n, **settings))
         gen, _ = torch.Generator().manual_seed(0), env.reset()
         act = lambda: action_std * torch.randn(n, NUM_ACTIONS, generator=gen)  # noqa: E731
         for _ in range(10):                                              # warm-up, first resets
@@ -1247,7 +1248,8 @@ def bench(sizes=(64, 256), steps=100, action_std=0.5):
                                for key in ("sim_s", "busy_s", "pd_s", "read_s"))
         cpu_rate = n * steps / max(sum(busy[i] for i in worlds) for worlds in env.worlds_of_worker)
         share = lambda x: sum(x) / sum(busy)                            # noqa: E731
-        print(f"robots={n} workers={env.cfg.num_workers} worlds={len(env.robots_of_world)}: policy steps/s "
+        print(f"robots={n} workers={env.cfg.num_workers} worlds={len(env.robots_of_world)} {settings or ''}: "
+              f"policy steps/s "
               f"{rate:.0f} (CPU-time rate {cpu_rate:.0f}), step_share {share(sim):.3f}, "
               f"dones per robot-step {dones / (n * steps):.4f}\n  worker time: stepSimulation "
               f"{share(sim):.0%}, leg PD reads/writes {share(pd) - share(sim):.0%}, state read "
@@ -1259,5 +1261,6 @@ def bench(sizes=(64, 256), steps=100, action_std=0.5):
 
 if __name__ == "__main__":
     if sys.argv[1:2] != ["bench"]:  # default: 64 and 256 robots, one worker per core
-        sys.exit("usage: python env_aow.py bench [robots ...]")
-    bench(tuple(int(a) for a in sys.argv[2:]) or (64, 256))
+        sys.exit("usage: python env_aow.py bench [robots ...] [--terrain]")
+    bench(tuple(int(a) for a in sys.argv[2:] if a != "--terrain") or (64, 256),
+          **({"terrain": True} if "--terrain" in sys.argv else {}))
