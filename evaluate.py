@@ -384,6 +384,8 @@ ROBUSTNESS = {                           # condition -> env overrides, one distu
     "nominal": {},
     "random_pushes": {"pushes": True},
     "timed_pushes": {"timed_pushes": True, "timed_push_prob": 1.0},     # every stand-up kicked
+    # the same kick forwards: env_aow's backwards kick should be the worse of the two
+    "timed_pushes_forward": {"timed_pushes": True, "timed_push_prob": 1.0, "timed_push_vel": -0.5},
     "actuator_model": {"actuator_model": True},
     "friction_0.5": {"wheel_friction": 0.5},
     "friction_1.25": {"wheel_friction": 1.25},

@@ -164,6 +164,8 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
         changed[name] = {k: v for k, v in cfg.items() if v != vars(calm)[k]}
     assert changed == {"nominal": {}, "random_pushes": {"pushes": True},
                        "timed_pushes": {"timed_pushes": True, "timed_push_prob": 1.0},
+                       "timed_pushes_forward": {"timed_pushes": True, "timed_push_prob": 1.0,
+                                                "timed_push_vel": -0.5},
                        "actuator_model": {"actuator_model": True} if not calm.actuator_model else {},
                        "friction_0.5": {"wheel_friction": 0.5}, "friction_1.25": {"wheel_friction": 1.25},
                        "payload_-5kg": {"randomize_payload": True, "payload_range": (-5.0, -5.0)},
