@@ -180,6 +180,7 @@ class EnvConfig:
     friction_range: tuple = (0.5, 1.25)     # legged_gym
     randomize_payload: bool = False         # mass added to the base, per episode
     payload_range: tuple = (-5.0, 5.0)      # legged_gym added_mass_range (kg)
+    payload_kg: float = 0.0                 # the mass added when not randomized (no random draw)
     reset_joint_noise: float = 0.1          # U(+-) rad on the leg joints around q0 (chosen)
     reset_vel_noise: float = 0.1            # U(+-) m/s, rad/s on the base velocity (chosen)
     # Table I / II, and `table` (not in the paper, 0 here): 1 while a duck robot touches its
@@ -698,7 +699,7 @@ class World:
         mu = r.uniform(*cfg.friction_range) if cfg.randomize_friction else cfg.wheel_friction
         for wheel in WHEEL_JOINTS:                                   # x ground: Bullet's product
             self.p.changeDynamics(body, int(wheel), lateralFriction=mu)
-        extra = r.uniform(*cfg.payload_range) if cfg.randomize_payload else 0.0
+        extra = r.uniform(*cfg.payload_range) if cfg.randomize_payload else cfg.payload_kg
         self.p.changeDynamics(body, -1, mass=self.base_mass + extra)
 
     def _draw_episode(self, robot, from_frame):

@@ -366,13 +366,23 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
 def write_eval(out: Path, table: dict) -> None:
     """table -> out (strict JSON), saying so when it replaces a file; a robustness table of the
     same checkpoint and iteration stays in it."""
-    old = json.loads(out.read_text()) if out.is_file() else {}
-    if old:
+    old = read_eval(out)
+    if out.is_file():
         print(f"evaluate: overwriting {out}", file=sys.stderr)
     if same_policy(old, table) and "robustness" in old:
         table = {**table, "robustness": table.get("robustness", old["robustness"])}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(json_safe(table), indent=2, allow_nan=False))
+
+
+def read_eval(path: Path) -> dict:
+    """An eval.json's table; {} for none, or for one that is not a JSON object (it is replaced)."""
+    try:
+        table = json.loads(path.read_text()) if path.is_file() else {}
+    except (ValueError, UnicodeDecodeError):
+        print(f"evaluate: {path} is not JSON; it will be replaced", file=sys.stderr)
+        return {}
+    return table if isinstance(table, dict) else {}
 
 
 def same_policy(a: dict, b: dict) -> bool:
@@ -382,15 +392,15 @@ def same_policy(a: dict, b: dict) -> bool:
 # ========== robustness (Sec. III-C): the skills under the disturbances the paper trains against
 ROBUSTNESS = {                           # condition -> env overrides, one disturbance at a time
     "nominal": {},
-    "random_pushes": {"pushes": True},
+    "random_pushes": {"pushes": True, "push_interval_s": 5.0},          # two kicks in every episode
     "timed_pushes": {"timed_pushes": True, "timed_push_prob": 1.0},     # every stand-up kicked
     # the same kick forwards: env_aow's backwards kick should be the worse of the two
     "timed_pushes_forward": {"timed_pushes": True, "timed_push_prob": 1.0, "timed_push_vel": -0.5},
     "actuator_model": {"actuator_model": True},
     "friction_0.5": {"wheel_friction": 0.5},
     "friction_1.25": {"wheel_friction": 1.25},
-    "payload_-5kg": {"randomize_payload": True, "payload_range": (-5.0, -5.0)},
-    "payload_+5kg": {"randomize_payload": True, "payload_range": (5.0, 5.0)},
+    "payload_-5kg": {"payload_kg": -5.0},
+    "payload_+5kg": {"payload_kg": 5.0},
     # the walk on every third terrain level (duck and stand-up stay on the plane, env_aow)
     **{f"terrain_level_{k}": {"terrain": True, "terrain_curriculum": False, "terrain_start_level": k}
        for k in (0, 3, 6, 9)},
@@ -407,18 +417,21 @@ def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path 
     rows = {}
     for condition, overrides in ROBUSTNESS.items():
         row = rows[condition] = {}
-        on_plane = not overrides.get("terrain")          # terrain: the walk alone is on it
-        if weight["walk"] > 0:
+        # terrain holds the walk alone; a timed push kicks the stand-up alone
+        runs = {"walk"} if overrides.get("terrain") else {"standup"} if overrides.get("timed_pushes") \
+            else {"walk", "duck", "standup"}
+        weight_of = {task: weight[task] * (task in runs) for task in weight}
+        if weight_of["walk"] > 0:
             walk = walk_metrics(*skill_episodes(act, config, "walk", episodes, seed, **overrides))
             row.update(walk_error_m_s=walk["lin_vel_error_m_s"], walk_falls=walk["fall_rate"])
-        if weight["duck"] > 0 and on_plane:
+        if weight_of["duck"] > 0:
             row["duck"] = duck_metrics(*skill_episodes(act, config, "duck", episodes, seed, **overrides))["success_rate"]
-        if weight["standup"] > 0 and on_plane:
+        if weight_of["standup"] > 0:
             stand, sit = standup_metrics(*skill_episodes(act, config, "standup", episodes, seed,
                                                          sit_time_s=(5.0, 5.0), **overrides))
             row.update(standup=stand["success_rate"], sitdown=sit["success_rate"])
     out = Path(out_dir or Path(path).parent) / "eval.json"
-    old = json.loads(out.read_text()) if out.is_file() else {}
+    old = read_eval(out)
     table = {"checkpoint": str(path), "iteration": iteration}
     table = {**(old if same_policy(old, table) else {}), **table, "robustness": {"robots": episodes, **rows}}
     write_eval(out, table)
@@ -593,7 +606,8 @@ def view(path: Path, seconds: float = None) -> str:
         obs, _, _, extras = env.step(act(steer(obs, state, env_cfg)))
         steps += 1
         speed, yaw_rate = np.linalg.norm(world.lin_w[0, :2]), world.ang_w[0, 2]
-        label = (f"{skill_label(state['style'], int(extras['state']['phase'][0]))}: cmd vx {state['vx']:+.1f} "
+        phase = PHASE_STOOD if world.standing[0] else 0          # a walk-task robot has no phase of its own
+        label = (f"{skill_label(state['style'], phase)}: cmd vx {state['vx']:+.1f} "
                  f"yaw {state['yaw']:+.1f} | speed {speed:.2f} m/s, yaw rate {yaw_rate:+.2f} rad/s")
         text = p.addUserDebugText(label, (world.pos[0] + [0, 0, 0.9]).tolist(), textSize=1.2,
                                   replaceItemUniqueId=text)
@@ -637,6 +651,8 @@ def export_policy(checkpoint: Path, out_dir: Path, onnx: bool = False) -> Path:
     with onnx policy.onnx of the same, and policy.json (the run's settings, its iteration,
     its contract) of a checkpoint, into out_dir."""
     state, config = load_run(checkpoint)
+    if onnx:
+        onnx_package()                                   # before anything is written
     out_dir.mkdir(parents=True, exist_ok=True)
     agent = agent_from(state, config)
     export_actor(agent, str(out_dir / "policy.pt"))
@@ -648,14 +664,19 @@ def export_policy(checkpoint: Path, out_dir: Path, onnx: bool = False) -> Path:
     return out_dir / "policy.pt"
 
 
+def onnx_package():
+    try:
+        import onnx
+    except ImportError:
+        raise EvalError("export needs the onnx package: pip install -r requirements.txt") from None
+    return onnx
+
+
 def export_onnx(torchscript: Path, out: Path) -> Path:
     """The TorchScript actor as ONNX (opset 17, any batch size: input "obs", output "actions");
     needs the onnx package (requirements.txt)."""
     import warnings
-    try:
-        import onnx
-    except ImportError:
-        raise EvalError("export --onnx needs the onnx package: pip install -r requirements.txt") from None
+    onnx = onnx_package()
     module = torch.jit.load(str(torchscript))
     with warnings.catch_warnings():                     # the TorchScript-based exporter is deprecated
         warnings.simplefilter("ignore")
@@ -686,8 +707,9 @@ def main(argv=None) -> int:
     e.add_argument("--robots", type=int, default=32, help="robots per skill")
     e.add_argument("--action-noise", type=float, default=0.0, help="std of Gaussian noise on every action "
                    "(0: the mean action; the run's policy/std in metrics.csv: the policy as trained)")
-    r = sub.add_parser("robustness", help="every skill under pushes, timed pushes, the drive model, "
-                       "friction and payload changes -> eval.json's robustness table")
+    r = sub.add_parser("robustness", help="every skill under pushes, timed pushes (both ways), the drive "
+                       "model, friction and payload changes, the walk on terrain levels -> eval.json's "
+                       "robustness table")
     r.add_argument("--robots", type=int, default=16, help="robots per skill and condition")
     p = sub.add_parser("play", help="scripted selector changes -> play.gif, curves.png, policy.pt")
     p.add_argument("--gui", action="store_true", help="drive one robot live in PyBullet's window instead "

@@ -629,6 +629,23 @@ def test_timed_push_kicks_backwards_once_while_rising_through_the_band():
             np.testing.assert_allclose(kicks[0][2], [-0.5, 0, 0], atol=1e-9)
             assert kicks[0][1] == 1 and w.pushed[0]
         env.close()
+    # below the band (alpha 10 deg) nothing fires; after a kick a second rise through the band
+    # is not kicked
+    low = [0, math.sin(math.radians(-80) / 2), 0, math.cos(math.radians(-80) / 2)]   # alpha 10
+    env = make(n=1, weights=(0, 0, 1), timed_pushes=True, timed_push_prob=1.0)
+    env.reset()
+    w, kicks = kicks_of(env)
+    env.step(zeros(env))
+    set_state(env, 0, base_pos=[0, 0, 1.0], base_quat=low, lin_vel=[0, 0, 0], ang_vel=[0, 0, 0])
+    env.step(zeros(env))
+    assert kicks == []
+    for _ in range(2):                   # from ~90 deg to 30: the first rise kicks, the second not
+        set_state(env, 0, base_pos=[0, 0, 1.0], base_quat=[0, 0, 0, 1], lin_vel=[0, 0, 0], ang_vel=[0, 0, 0])
+        env.step(zeros(env))
+        set_state(env, 0, base_pos=[0, 0, 1.0], base_quat=up, lin_vel=[0, 0, 0], ang_vel=[0, 0, 0])
+        env.step(zeros(env))
+    assert len(kicks) == 1
+    env.close()
     # at step 0 nothing fires, even inside the band: an episode that starts upright is not kicked
     env = make(n=1, weights=(0, 0, 1), timed_pushes=True, timed_push_prob=1.0)
     env.reset()
@@ -651,7 +668,9 @@ def test_joint_velocity_curriculum_tightens_to_the_limits():
         set_state(env, 0, joint_vel=qd)
         assert env.step(zeros(env))[2].tolist() == [ends], it
     env.close()
-    assert make(n=1, weights=(1, 0, 0)).update_curriculum(5) == {}    # none configured: nothing logged
+    env = make(n=1, weights=(1, 0, 0))
+    assert env.update_curriculum(5) == {}                          # none configured: nothing logged
+    env.close()
     with pytest.raises(ValueError, match="vel_limit_start"):
         make(n=1, weights=(1, 0, 0), vel_limit_start=0.0)
 
@@ -696,6 +715,16 @@ def test_terrain_tiles_heights_and_the_base_height_above_them():
     assert w.heights.shape == (120, 40)                          # 3 tiles of 4 m at 0.1 m, in a row
     assert np.ptp(w.heights[:40]) == 0 and w.heights.min() >= 0  # level 0 flat; never below the plane
     assert 0.05 < np.ptp(w.heights[80:]) <= 0.2                 # level 2: bumps of +-0.1 m
+    # the lookup agrees with the surface Bullet collides with: rays down at random points
+    # (Bullet's two triangles a cell against bilinear: within 5 mm at bumps of +-10 cm; a
+    # transposed or shifted field is off by centimetres)
+    rng = np.random.default_rng(0)
+    xy = np.stack([w.terrain_x0 + rng.uniform(0.1, 11.9, 300), rng.uniform(0.1, 3.9, 300)], 1)
+    xy = xy[np.linalg.norm(xy - w.pos[0, :2], axis=1) > 1.2]     # clear of the robot on its tile
+    hits = w.p.rayTestBatch([[x, y, 2.0] for x, y in xy], [[x, y, -1.0] for x, y in xy])
+    ray = np.array([hit[3][2] for hit in hits])
+    assert all(hit[0] in (w.terrain, w.plane) for hit in hits)     # level 0 lies on the plane
+    np.testing.assert_allclose(w.ground_height(xy), ray, atol=5e-3)
     # bilinear by hand on a known field: heights 0, 1 / 2, 3 at the corners of the first cell
     saved, w.heights = w.heights, np.array([[0.0, 1.0], [2.0, 3.0]])
     x0 = w.terrain_x0

@@ -162,14 +162,13 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     for name, overrides in evaluate.ROBUSTNESS.items():
         cfg = vars(evaluate.env_config(trained, num_envs=2, **overrides))
         changed[name] = {k: v for k, v in cfg.items() if v != vars(calm)[k]}
-    assert changed == {"nominal": {}, "random_pushes": {"pushes": True},
+    assert changed == {"nominal": {}, "random_pushes": {"pushes": True, "push_interval_s": 5.0},
                        "timed_pushes": {"timed_pushes": True, "timed_push_prob": 1.0},
                        "timed_pushes_forward": {"timed_pushes": True, "timed_push_prob": 1.0,
                                                 "timed_push_vel": -0.5},
                        "actuator_model": {"actuator_model": True} if not calm.actuator_model else {},
                        "friction_0.5": {"wheel_friction": 0.5}, "friction_1.25": {"wheel_friction": 1.25},
-                       "payload_-5kg": {"randomize_payload": True, "payload_range": (-5.0, -5.0)},
-                       "payload_+5kg": {"randomize_payload": True, "payload_range": (5.0, 5.0)},
+                       "payload_-5kg": {"payload_kg": -5.0}, "payload_+5kg": {"payload_kg": 5.0},
                        **{f"terrain_level_{k}": {"terrain": True, "terrain_curriculum": False,
                                                  "terrain_start_level": k} for k in (0, 3, 6, 9)}}
 
@@ -188,7 +187,11 @@ def test_robustness_table_joins_the_skills_table_of_the_same_policy(tmp_path, mo
         assert set(row) == {"walk_error_m_s", "walk_falls", "duck", "standup", "sitdown"}
         assert all(0.0 <= row[k] <= 1.0 for k in ("walk_falls", "duck", "standup"))
     assert "payload_+5kg" in evaluate.format_robustness(rows)
-    # a new skills table of the same policy keeps it; of another iteration it does not
+    # a new skills table of the same policy keeps it; of another iteration it does not; an
+    # unreadable file is replaced, with a note
+    (tmp_path / "broken.json").write_text("{not json")
+    evaluate.write_eval(tmp_path / "broken.json", {"checkpoint": "x", "iteration": 1})
+    assert json.loads((tmp_path / "broken.json").read_text()) == {"checkpoint": "x", "iteration": 1}
     evaluate.write_eval(tmp_path / "eval.json", {"checkpoint": str(policy), "iteration": 1400, "walk": {}})
     assert "robustness" in json.loads((tmp_path / "eval.json").read_text())
     evaluate.write_eval(tmp_path / "eval.json", {"checkpoint": str(policy), "iteration": 1500, "walk": {}})
