@@ -775,8 +775,8 @@ class World:
         """Sec. III-C's timed push, once in an armed stand-up episode (timed_push_prob): while
         alpha falls from timed_push_alpha_deg to timed_push_alpha_min_deg (the trunk rising
         towards balance; never at step 0), a kick of timed_push_vel backwards, along the rise:
-        it tips the robot onto its back, the fall that ends the episode (a kick forwards only
-        sets it back on four wheels)."""
+        the way that can tip the robot onto its back, a fall that ends the episode (a kick
+        forwards can only set it back on four wheels)."""
         cfg, deg = self.cfg, np.degrees(self.alpha)
         rising = (self.tasks == TASK_STANDUP) & (self.ep_step > 0) & (self.ep_step >= self.prefix) & \
             (self.ep_step < self.sit_step) & (self.alpha < self.alpha_prev)

@@ -424,10 +424,12 @@ def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path 
         if weight_of["walk"] > 0:
             walk = walk_metrics(*skill_episodes(act, config, "walk", episodes, seed, **overrides))
             row.update(walk_error_m_s=walk["lin_vel_error_m_s"], walk_falls=walk["fall_rate"])
+        # as the skills table's duck and stand-up rows: no walking first, the sit command at 5 s
         if weight_of["duck"] > 0:
-            row["duck"] = duck_metrics(*skill_episodes(act, config, "duck", episodes, seed, **overrides))["success_rate"]
+            row["duck"] = duck_metrics(*skill_episodes(act, config, "duck", episodes, seed, walk_prefix_s=(0.0, 0.0),
+                                                       **overrides))["success_rate"]
         if weight_of["standup"] > 0:
-            stand, sit = standup_metrics(*skill_episodes(act, config, "standup", episodes, seed,
+            stand, sit = standup_metrics(*skill_episodes(act, config, "standup", episodes, seed, walk_prefix_s=(0.0, 0.0),
                                                          sit_time_s=(5.0, 5.0), **overrides))
             row.update(standup=stand["success_rate"], sitdown=sit["success_rate"])
     out = Path(out_dir or Path(path).parent) / "eval.json"
