@@ -19,7 +19,7 @@ A checkpoint carries its settings (multiamp.py writes them), so this file needs 
 env_aow.py, ppo.py and motion_data.py beside it. Every robot is scored on its FIRST episode,
 under the policy's mean action (--action-noise: with that noise added), CALM: no
 pushes, no randomised friction or payload.
-Imports: numpy, torch, pybullet, matplotlib, pillow, env_aow, ppo, motion_data.
+Imports: numpy, torch, pybullet, matplotlib, pillow, onnx (export only), env_aow, ppo, motion_data.
 Dimensions: T steps, N robots.
 """
 from __future__ import annotations

@@ -18,7 +18,7 @@ THIRD_PARTY = {
     "discriminator.py": {"torch"},
     "motion_data.py": {"numpy", "torch"},
     "env_aow.py": {"numpy", "torch", "pybullet", "pybullet_data", "motion_data"},
-    "evaluate.py": {"numpy", "torch", "matplotlib", "PIL", "env_aow", "ppo", "motion_data"},
+    "evaluate.py": {"numpy", "torch", "pybullet", "matplotlib", "PIL", "onnx", "env_aow", "ppo", "motion_data"},
     "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "ppo", "discriminator", "motion_data",
                     "evaluate"},
 }
