@@ -388,9 +388,9 @@ class World:
         self.push_every = int(round(cfg.push_interval_s / self.dt))
         self.sit_buffer_steps = int(round(cfg.sit_buffer_s / self.dt))
         self.p = Bullet()
+        self.terrain, self.level = None, np.zeros(self.n, int)      # level: of the walk robots' tiles
         self._build_scene()
         self._allocate_state()
-        self.terrain, self.level = None, np.zeros(self.n, int)      # level: of the walk robots' tiles
         if cfg.terrain:
             self._build_terrain(terrain_rng)
         # init_frames: task -> (frames (F, C), prob) of reference-state init
@@ -451,7 +451,7 @@ class World:
 
     def _index_bodies(self):
         """robot_of: Bullet body id -> robot index (-1: the ground, a table)."""
-        self.grounds = [self.plane] + ([self.terrain] if getattr(self, "terrain", None) is not None else [])
+        self.grounds = [self.plane] + ([self.terrain] if self.terrain is not None else [])
         self.robot_of = np.full(max(self.bodies + self.tables.tolist() + self.grounds) + 1, -1)
         self.robot_of[self.bodies] = np.arange(self.n)
 
@@ -514,25 +514,30 @@ class World:
         """The world position of a level's tile centre, on the plane's z = 0. (3,)"""
         return np.array([self.terrain_x0 + (level + 0.5) * self.cfg.terrain_tile_m, self.cfg.terrain_tile_m / 2, 0.0])
 
-    def ground_height(self, xy: np.ndarray, reach: float = 0.0) -> np.ndarray:
-        """The ground's height under world points xy (n, 2), bilinear in the heightfield; with
-        reach, the highest cell within it; 0 off the terrain (the plane). (n,)"""
+    def ground_height(self, xy: np.ndarray) -> np.ndarray:
+        """The ground's height under world points xy (n, 2): bilinear in the heightfield, 0 off
+        it (the plane). Every step, for phi's base height: vectorised. (n,)"""
         if self.terrain is None:
             return np.zeros(len(xy))
         h, res = self.heights, 0.1
         i, j = (xy[:, 0] - self.terrain_x0) / res, xy[:, 1] / res
-        out = np.zeros(len(xy))
         inside = (i >= 0) & (i <= h.shape[0] - 1) & (j >= 0) & (j <= h.shape[1] - 1)
-        for k in np.flatnonzero(inside):
-            if reach:
-                r = int(np.ceil(reach / res))
-                out[k] = h[max(int(i[k]) - r, 0):int(i[k]) + r + 2, max(int(j[k]) - r, 0):int(j[k]) + r + 2].max()
-                continue
-            i0, j0 = min(int(i[k]), h.shape[0] - 2), min(int(j[k]), h.shape[1] - 2)
-            fi, fj = i[k] - i0, j[k] - j0
-            out[k] = (h[i0, j0] * (1 - fi) * (1 - fj) + h[i0 + 1, j0] * fi * (1 - fj)
-                      + h[i0, j0 + 1] * (1 - fi) * fj + h[i0 + 1, j0 + 1] * fi * fj)
-        return out
+        i, j = np.clip(i, 0, h.shape[0] - 1), np.clip(j, 0, h.shape[1] - 1)
+        i0, j0 = np.minimum(i.astype(int), h.shape[0] - 2), np.minimum(j.astype(int), h.shape[1] - 2)
+        fi, fj = i - i0, j - j0
+        z = (h[i0, j0] * (1 - fi) * (1 - fj) + h[i0 + 1, j0] * fi * (1 - fj)
+             + h[i0, j0 + 1] * (1 - fi) * fj + h[i0 + 1, j0 + 1] * fi * fj)
+        return np.where(inside, z, 0.0)
+
+    def highest_ground_near(self, xy: np.ndarray, reach: float = 1.0) -> float:
+        """The highest ground within reach (m) of one world point xy (2,): where a reset robot
+        may stand. 0 on the plane."""
+        if self.terrain is None:
+            return 0.0
+        h, res, r = self.heights, 0.1, int(np.ceil(reach / 0.1))
+        i, j = int((xy[0] - self.terrain_x0) / res), int(xy[1] / res)
+        patch = h[max(i - r, 0):max(i + r + 2, 0), max(j - r, 0):max(j + r + 2, 0)]
+        return float(patch.max()) if patch.size else 0.0
 
     def _update_levels(self, tr: Transition):
         """Rudin et al.'s game-inspired curriculum, as legged_gym: a walk robot whose episode
@@ -689,7 +694,7 @@ class World:
         # lift the base so that the lowest wheel starts 5 mm above the ground (the highest bump
         # within 1 m on terrain)
         wheel_z = min(link[0][2] for link in p.getLinkStates(body, WHEEL_JOINTS.tolist(), 0, 1))
-        z = max(z, 2 - wheel_z + WHEEL_RADIUS + 0.005) + self.ground_height(origin[None, :2], reach=1.0)[0]
+        z = max(z, 2 - wheel_z + WHEEL_RADIUS + 0.005) + self.highest_ground_near(origin[:2])
         p.resetBasePositionAndOrientation(body, origin + [0, 0, z], quat)
         p.resetBaseVelocity(body, lin, ang)
 
