@@ -157,6 +157,8 @@ class EnvConfig:
     leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps leg joint speeds here (rad/s);
                                             # 0: its default cap, 100 rad/s
     joint_vel_termination: bool = True      # paper Sec. III-C
+    hop_limit_m: float = 0.0                # > 0: a stand-up with both hind wheels this far off the
+                                            # ground before the sit command fails (a hop, not a roll)
     leg_vel_limit: float = 20.0             # chosen: the URDF's 7.5 ends 85 % of random-action steps
     wheel_vel_limit: float = 30.0           # robot/README.md
     vel_limit_start: float = 1.0            # curriculum: the limits x this at iteration 0 ...
@@ -267,6 +269,7 @@ def check_config(cfg: EnvConfig) -> None:
                       "walk prefix + sit time + buffer >= episode_s"),
                      (set(cfg.weights) != set(TERMS), f"weights must name exactly the terms {TERMS}"),
                      (cfg.leg_speed_cap < 0, "leg_speed_cap must be >= 0 (0: Bullet's own 100 rad/s)"),
+                     (cfg.hop_limit_m < 0, "hop_limit_m must be >= 0 (0: off)"),
                      (cfg.push_interval_s < 0.02, "push_interval_s must be at least one policy step (0.02 s)"),
                      (not 0 <= cfg.timed_push_prob <= 1, "timed_push_prob must be in [0, 1]"),
                      (not 0 <= cfg.timed_push_alpha_min_deg < cfg.timed_push_alpha_deg <= 90,
@@ -846,7 +849,18 @@ class World:
             (qd[:, WHEEL_JOINTS] > f * cfg.wheel_vel_limit).any(1)
         failed = self.base_c | (self.leg_c & (self.tasks != TASK_STANDUP)) | tr.blown
         failed |= (self.table_c & cfg.table_terminates) | (too_fast & cfg.joint_vel_termination)
+        if cfg.hop_limit_m > 0:
+            failed |= self.hind_lift() > cfg.hop_limit_m
         tr.failed = failed
+
+    def hind_lift(self) -> np.ndarray:
+        """The lower hind wheel's gap to the ground (m) of stand-up robots before the sit
+        command, 0 for the others: a roll onto the hind wheels keeps it near 0. (n,)"""
+        hind = self.wheel_w[:, 2:]                                       # LH, RH centres (n, 2, 3)
+        ground = self.ground_height(hind[..., :2].reshape(-1, 2)).reshape(-1, 2)
+        lift = (hind[..., 2] - WHEEL_RADIUS - ground).min(1)
+        rising = (self.tasks == TASK_STANDUP) & (self.ep_step < self.sit_step) & (self.ep_step >= self.prefix)
+        return np.where(rising, lift, 0.0)
 
     def _compute_reward(self, tr: Transition):
         """Weighted task-reward terms of the transition, their masks and its command -> tr."""

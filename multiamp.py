@@ -155,6 +155,7 @@ PRESETS = {
                                 "standup_rsi": (0.0, "no start from any clip"),
                                 "env.walk_prefix_s": ((0.0, 0.0), "no walking first"),
                                 "env.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
+                                "env.hop_limit_m": (0.05, "D23: a roll onto the hind wheels, not a hop"),
                                 "iterations": (500, "D21: stands up by then; by 800 only with a wobble")}},
     # the other five configurations of Sec. III; styles of absent tasks have no data
     "standup_only": {"base": "all", "about": "Sec. III: the stand-up alone", "set": {

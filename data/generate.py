@@ -108,6 +108,9 @@ class GenSettings:
     """s the stand-up teacher must have stood on its hind wheels when the recording ends (chosen)."""
     standup_max_s: float = 10.0
     """s the stand-up teacher is given to stand (chosen)."""
+    standup_hop_m: float = 0.05
+    """m both hind wheels may leave the ground in a stand-up recording: a roll onto them, not a
+    hop, whose reversal no sit-down can follow (README D23)."""
     leg_vel_limit: float = 7.5
     """rad/s, velocity limit of the leg joints in robot/aow.urdf: a teacher recording faster
     than that is refused (Bullet holds it only where env.leg_speed_cap says so: D22)."""
@@ -578,10 +581,23 @@ def record_standup(act, config, std, s: GenSettings = S) -> md.Clip:
     if any(rec["leg_contact"][:end]):
         raise RecordError(f"stand-up teacher: a thigh or shank touched the ground at "
                           f"{rec['leg_contact'].index(True) * s.dt:.2f} s (kneeling)")
+    if (lift := hind_lift(frames[:end + 1])).max() > s.standup_hop_m:
+        raise RecordError(f"stand-up teacher: both hind wheels {lift.max():.3f} m off the ground at "
+                          f"{np.argmax(lift) * s.dt:.2f} s, above {s.standup_hop_m} m (a hop)")
     if fast := too_fast(frames[:end + 1], s):
         raise RecordError(f"stand-up teacher: {fast[1]} at {fast[2]:.1f} rad/s at {fast[0] * s.dt:.2f} s, "
                           f"above the URDF's {s.leg_vel_limit} rad/s")
     return md.Clip("standup.json", frames[:end + 1], s.dt, "Clamp")
+
+
+def wheel_heights(f: np.ndarray) -> np.ndarray:
+    """World heights of the four wheel centres (LF, RF, LH, RH) of frames on the plane. (F, 4)"""
+    return f[:, 2:3] + np.einsum("fij,fkj->fki", rot_matrix(f[:, 3:7]), f[:, 45:57].reshape(-1, 4, 3))[..., 2]
+
+
+def hind_lift(f: np.ndarray) -> np.ndarray:
+    """The lower hind wheel's gap to the plane per frame (m), as env_aow's hop check. (F,)"""
+    return wheel_heights(f)[:, 2:].min(1) - env_aow.WHEEL_RADIUS
 
 
 def make_standup(s: GenSettings = S):
@@ -593,10 +609,9 @@ def make_standup(s: GenSettings = S):
     sit.name = "sitdown.json"
     md.save_clip(sit, DATA / "sitdown.json")
     f = clip.frames
-    w = f[:, 2:3] + np.einsum("fij,fkj->fki", rot_matrix(f[:, 3:7]), f[:, 45:57].reshape(-1, 4, 3))[..., 2]
-    print(f"standup (the stand-up teacher): {clip.num_frames} frames, "
-          f"base height {f[0, 2]:.3f} -> {f[-1, 2]:.3f} m, lowest front wheel centre {w[:, :2].min():.3f} m; "
-          f"sitdown = its reversal")
+    print(f"standup (the stand-up teacher): {clip.num_frames} frames, base height {f[0, 2]:.3f} -> "
+          f"{f[-1, 2]:.3f} m, lowest front wheel centre {wheel_heights(f)[:, :2].min():.3f} m, hind wheels "
+          f"at most {hind_lift(f).max():.3f} m off the ground; sitdown = its reversal")
 
 
 

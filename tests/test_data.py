@@ -441,3 +441,13 @@ def test_too_fast_names_the_first_leg_joint_over_the_urdf_limit():
     assert gen.too_fast(f) == (1, "RF_KFE", pytest.approx(7.6))
     f[1, 29 + 6] = 7.5                    # at the limit: allowed
     assert gen.too_fast(f) is None
+
+
+def test_hind_lift_is_the_lower_hind_wheels_gap_and_moves_with_the_base():
+    f = clip("standup.json").frames[:1].copy()                 # at rest on four wheels
+    # against this file's own wheel heights: the lower of LH, RH minus the 0.1 m radius
+    assert gen.hind_lift(f)[0] == pytest.approx(wheel_heights(f)[0, 2:].min() - WHEEL_RADIUS)
+    assert abs(gen.hind_lift(f)[0]) < 0.02                     # resting: about 0
+    f[:, 2] += 0.2                                             # the whole robot 0.2 m up
+    assert gen.hind_lift(f)[0] == pytest.approx(wheel_heights(f)[0, 2:].min() - WHEEL_RADIUS)
+    assert 0.18 < gen.hind_lift(f)[0] < 0.22

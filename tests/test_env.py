@@ -216,6 +216,26 @@ def test_joint_velocity_termination():
         env.close()
 
 
+def test_hop_termination_ends_a_stand_up_whose_hind_wheels_both_leave_the_ground():
+    # robot 0 (stand-up) lifted 0.2 m: one step later (a fall of g dt^2 / 2 = 9.81 * 0.02^2 / 2
+    # = 2 mm, the unloaded legs sagging a little) its wheels hang 0.15-0.2 m above the plane,
+    # > 0.05 -> a hop; robot 1 (stand-up) rests on its wheels (gap ~0); with hop_limit_m 0
+    # (off) the lifted robot goes on
+    for limit, ends in ((0.05, True), (0.0, False)):
+        env = make(n=2, weights=(0, 0, 1), hop_limit_m=limit)
+        env.reset()
+        for _ in range(10):                                         # settle on the wheels
+            env.step(zeros(env))
+        (w,) = env.worlds
+        assert abs(w.hind_lift()[1]) < 0.01
+        set_state(env, 0, base_pos=np.array([0.0, 0.0, 0.2]) + w.pos[0] - w.origin[0])
+        _, _, done, _ = env.step(zeros(env))
+        assert done.tolist() == [ends, False]
+        if not ends:                                                # (an ended robot is reset)
+            assert 0.15 < w.hind_lift()[0] < 0.2
+        env.close()
+
+
 def test_duck_table_is_hit_by_a_robot_driving_upright():
     for clearance, hits in ((0.62, True), (1.5, False)):
         env = make(n=1, weights=(0, 1, 0), table_clearance=clearance)
