@@ -350,19 +350,7 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     try:
         # Alg. 1 line 6: while not done
         for it in range(start, cfg.iterations):
-            t0, stats = time.time(), RolloutStats(names)
-            # Sec. III-C: an env's curricula (env_aow: the joint-velocity limits) follow the iteration
-            curricula = env.update_curriculum(it) if hasattr(env, "update_curriculum") else {}
-            # Alg. 1 lines 7-18: roll out every robot for T steps with pi
-            obs = rollout(env, agent, discs, obs, cfg, stats, it)
-            # Alg. 1 lines 19-25: n_updates updates of every D^d on K samples of M^d and B^d
-            disc_metrics = discs.update()
-            # Alg. 1 line 26: update V and pi (standard PPO step using R)
-            ppo_metrics = agent.update()
-            check_learners(it, agent, discs, {**disc_metrics, **ppo_metrics})
-            steps = cfg.ppo.num_steps * env.num_envs
-            metrics = {"iteration": it + 1, "time/steps_per_s": steps / (time.time() - t0),
-                       "time/total_steps": (it + 1) * steps, **stats.summary(), **disc_metrics, **ppo_metrics, **curricula}
+            obs, metrics = iteration(env, agent, discs, obs, cfg, it)
             logger.write(metrics)
             bar.update(1)
             bar.set_postfix(steps_s=f"{metrics['time/steps_per_s']:.0f}",
@@ -383,6 +371,24 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
         logger.close()
         restore_signals()
     return agent, discs, metrics
+
+
+def iteration(env, agent, discs, obs, cfg: TrainConfig, it: int):
+    """Alg. 1 lines 7-26, once: roll out, update the D^i, update pi and V. -> (obs, metrics)"""
+    t0, stats = time.time(), RolloutStats(list(env.STYLE_NAMES))
+    # Sec. III-C: an env's curricula (env_aow: the joint-velocity limits) follow the iteration
+    curricula = env.update_curriculum(it) if hasattr(env, "update_curriculum") else {}
+    # Alg. 1 lines 7-18: roll out every robot for T steps with pi
+    obs = rollout(env, agent, discs, obs, cfg, stats, it)
+    # Alg. 1 lines 19-25: n_updates updates of every D^d on K samples of M^d and B^d
+    disc_metrics = discs.update()
+    # Alg. 1 line 26: update V and pi (standard PPO step using R)
+    ppo_metrics = agent.update()
+    check_learners(it, agent, discs, {**disc_metrics, **ppo_metrics})
+    steps = cfg.ppo.num_steps * env.num_envs
+    return obs, {"iteration": it + 1, "time/steps_per_s": steps / (time.time() - t0),
+                 "time/total_steps": (it + 1) * steps, **stats.summary(), **disc_metrics, **ppo_metrics,
+                 **curricula}
 
 
 def say_where_it_stopped(err: BaseException, it: int, ckpt_path: Path, saved: int) -> None:
