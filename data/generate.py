@@ -18,7 +18,7 @@ The teachers live in data/policies/<name>/ (TorchScript actor, policy.json): `ma
 trains them and `generate.py ship` copies them there from runs/.
 Each clip also gets a strip of five frames rendered headless (data/strips/).
 
-Shell: python data/generate.py [all|walk|duck|standup|strips|ship]
+Shell: python data/generate.py [all|walk|duck|standup|strips|ship [--teacher NAME]]
 
 Left out: an MPC (the duck's tracking law is a fixed-gain controller), uneven ground (the
 env's ground is a plane).
@@ -50,6 +50,7 @@ from env_aow import Q0, WHEEL_RADIUS, duck_table, rot_matrix  # noqa: E402  (q0,
 
 DATA, STRIPS, URDF = ROOT / "data", ROOT / "data" / "strips", ROOT / "robot" / "aow.urdf"
 TEACHERS = DATA / "policies"                 # walk_teacher/, standup_teacher/: policy.pt, policy.json
+TEACHER_NAMES = ("walk_teacher", "standup_teacher")
 LEGS = md.LEGS
 TRUNK_HALF = np.array([0.265, 0.135, 0.12])   # robot/aow.urdf, base box 0.53 x 0.27 x 0.24 / 2
 
@@ -668,10 +669,10 @@ def make_strips():
 # =========================================================================================
 # Shell
 # =========================================================================================
-def ship_teachers(runs: Path = ROOT / "runs"):
+def ship_teachers(names=TEACHER_NAMES, runs: Path = ROOT / "runs"):
     """runs/<teacher>/checkpoint.pt -> data/policies/<teacher>/: policy.pt, policy.json, eval.json."""
     import evaluate
-    for name in ("walk_teacher", "standup_teacher"):
+    for name in names:
         checkpoint = runs / name / "checkpoint.pt"
         if not checkpoint.is_file():
             raise RecordError(f"{checkpoint}: train it first (`make teachers`)")
@@ -686,11 +687,13 @@ def main(argv=None) -> int:
     parser.add_argument("what", nargs="?", default="all",
                         choices=("all", "walk", "duck", "standup", "strips", "ship"),
                         help="ship: copy the trained teachers of runs/ into data/policies/")
+    parser.add_argument("--teacher", action="append", choices=TEACHER_NAMES,
+                        help="ship only this teacher (repeatable; default: both)")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     try:
         if args.what == "ship":
-            ship_teachers()
+            ship_teachers(args.teacher or TEACHER_NAMES)
         if args.what in ("all", "walk"):
             make_walk()
         if args.what in ("all", "duck"):
