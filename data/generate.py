@@ -669,7 +669,7 @@ def make_strips():
 # =========================================================================================
 # Shell
 # =========================================================================================
-def ship_teachers(names=TEACHER_NAMES, runs: Path = ROOT / "runs"):
+def ship_teachers(runs: Path = ROOT / "runs", names=TEACHER_NAMES):
     """runs/<teacher>/checkpoint.pt -> data/policies/<teacher>/: policy.pt, policy.json, eval.json."""
     import evaluate
     for name in names:
@@ -693,7 +693,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     try:
         if args.what == "ship":
-            ship_teachers(args.teacher or TEACHER_NAMES)
+            ship_teachers(names=args.teacher or TEACHER_NAMES)
         if args.what in ("all", "walk"):
             make_walk()
         if args.what in ("all", "duck"):

@@ -140,7 +140,8 @@ def test_the_files_the_trainer_looks_for_exist():
 @pytest.mark.parametrize("path", CLIPS, ids=lambda p: p.stem)
 def test_clip_loads_validates_and_stays_inside_the_joint_limits(path):
     c = md.load_clip(path)                                     # raises on anything malformed
-    assert not c.pose_only and c.frame_duration == pytest.approx(0.02) and c.num_frames >= 50
+    # at least 0.8 s: the shortest, the stand-up, is a roll of about 0.5 s and the 0.4 s hold
+    assert not c.pose_only and c.frame_duration == pytest.approx(0.02) and c.num_frames >= 40
     q, lim = c.frames[:, md.FRAME_SLICES["joint_pos"]], urdf_limits()
     # Bullet's joint limits are soft: the recorded HAA joints overshoot them by up to 0.027 rad
     # (measured, the stand-up); a clip beyond that was not made by this robot
@@ -199,6 +200,8 @@ def test_standup_ends_upright_on_the_hind_wheels():
     assert (np.abs(w[-20:, 2:] - WHEEL_RADIUS) < 0.01).any(1).all()
     assert w.min() > WHEEL_RADIUS - 0.02
     assert w[-1, :2].min() > 1.0                               # and end high up
+    # a roll onto the hind wheels, not a hop (D23): one hind wheel on the ground throughout
+    assert gen.hind_lift(f).max() <= gen.S.standup_hop_m
 
 
 # ---------------------------------------------------------------------------------------
