@@ -598,7 +598,7 @@ def wheel_heights(f: np.ndarray) -> np.ndarray:
 
 def hind_lift(f: np.ndarray) -> np.ndarray:
     """The lower hind wheel's gap to the plane per frame (m), as env_aow's hop check. (F,)"""
-    return wheel_heights(f)[:, 2:].min(1) - env_aow.WHEEL_RADIUS
+    return wheel_heights(f)[:, 2:].min(1) - WHEEL_RADIUS
 
 
 def make_standup(s: GenSettings = S):
@@ -690,6 +690,8 @@ def main(argv=None) -> int:
     parser.add_argument("--teacher", action="append", choices=TEACHER_NAMES,
                         help="ship only this teacher (repeatable; default: both)")
     args = parser.parse_args(argv)
+    if args.teacher and args.what != "ship":
+        parser.error("--teacher goes with ship only")
     t0 = time.perf_counter()
     try:
         if args.what == "ship":
