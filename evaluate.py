@@ -132,17 +132,29 @@ def mean_or_nan(x: np.ndarray) -> float:
     return float(x.mean()) if x.size else float("nan")
 
 
+TURNING_RAD_S = 0.3         # a walk command with |yaw rate| from here on counts as a turn
+
+
 def walk_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float) -> dict:
     """Velocity tracking after the first second (which starts from rest), falls, posture."""
     settled = alive.copy()
     settled[: int(1.0 / dt)] = False
     back = s["command"][..., 0] < 0                      # (T, N) commanded backwards
+    yaw_cmd = np.abs(s["command"][..., 2])                # (T, N)
+    turning = settled & (yaw_cmd >= TURNING_RAD_S)
+    turner = (np.abs(s["command"][0, :, 2]) >= TURNING_RAD_S)   # (N,) by the first command
     return {"lin_vel_error_m_s": float(s["lin_vel_error"][settled].mean()),
             "ang_vel_error_rad_s": float(s["ang_vel_error"][settled].mean()),
             "fall_rate": float(fell.mean()),
             # the same error split by the sign of the commanded vx
             "lin_vel_error_forward_m_s": mean_or_nan(s["lin_vel_error"][settled & ~back]),
             "lin_vel_error_backward_m_s": mean_or_nan(s["lin_vel_error"][settled & back]),
+            # the yaw error where a turn is commanded, beside the commanded |yaw rate| there:
+            # equal numbers mean the robots do not turn at all
+            "ang_vel_error_turning_rad_s": mean_or_nan(s["ang_vel_error"][turning]),
+            "commanded_yaw_turning_rad_s": mean_or_nan(yaw_cmd[turning]),
+            "fall_rate_turning": mean_or_nan(fell[turner]),
+            "fall_rate_straight": mean_or_nan(fell[~turner]),
             # the walk clips drive at 0.639 m (data/README.md): lower is a crouch
             "mean_base_height_m": float(s["base_height"][settled].mean())}
 

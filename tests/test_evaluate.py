@@ -57,6 +57,24 @@ def test_walk_metrics_skip_the_first_second_and_split_by_direction():
     assert m["lin_vel_error_forward_m_s"] == pytest.approx(0.1)
     assert m["lin_vel_error_backward_m_s"] == pytest.approx(0.3)
     assert m["fall_rate"] == 0.5 and m["ang_vel_error_rad_s"] == pytest.approx(0.3)
+    # no yaw commanded: no turning steps, and both robots count as straight (1 of 2 fell)
+    assert np.isnan(m["ang_vel_error_turning_rad_s"]) and np.isnan(m["fall_rate_turning"])
+    assert m["fall_rate_straight"] == 0.5
+
+
+def test_walk_metrics_split_the_yaw_error_and_falls_by_turning():
+    T, N, dt = 100, 3, 0.02
+    s = {"lin_vel_error": np.zeros((T, N)), "ang_vel_error": np.zeros((T, N)),
+         "command": np.zeros((T, N, 3)), "base_height": np.full((T, N), 0.6)}
+    s["command"][:, :, 2] = 0.8, -0.5, 0.1            # robots 0, 1 turn (|yaw| >= 0.3), 2 not
+    s["ang_vel_error"][:, 0], s["ang_vel_error"][:, 1] = 0.8, 0.4    # 0 does not turn at all
+    s["ang_vel_error"][:, 2] = 0.05
+    alive, fell = np.ones((T, N), bool), np.array([True, False, False])
+    m = evaluate.walk_metrics(s, alive, fell, dt)
+    assert m["ang_vel_error_turning_rad_s"] == pytest.approx((0.8 + 0.4) / 2)   # 0.6
+    assert m["commanded_yaw_turning_rad_s"] == pytest.approx((0.8 + 0.5) / 2)   # 0.65
+    assert m["fall_rate_turning"] == 0.5 and m["fall_rate_straight"] == 0.0
+    assert m["ang_vel_error_rad_s"] == pytest.approx((0.8 + 0.4 + 0.05) / 3)
 
 
 def test_duck_success_needs_the_goal_without_touch_or_fall():
