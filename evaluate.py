@@ -142,7 +142,7 @@ def walk_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float) -> dic
     back = s["command"][..., 0] < 0                      # (T, N) commanded backwards
     yaw_cmd = np.abs(s["command"][..., 2])                # (T, N)
     turning = settled & (yaw_cmd >= TURNING_RAD_S)
-    turner = (np.abs(s["command"][0, :, 2]) >= TURNING_RAD_S)   # (N,) by the first command
+    turner = yaw_cmd[0] >= TURNING_RAD_S                  # (N,) by the first command
     return {"lin_vel_error_m_s": float(s["lin_vel_error"][settled].mean()),
             "ang_vel_error_rad_s": float(s["ang_vel_error"][settled].mean()),
             "fall_rate": float(fell.mean()),
