@@ -134,6 +134,8 @@ PRESETS = {
     }},
     "no_sit_prior": {"base": "paper", "about": "`paper` with a data-free sit-down (Sec. III-B's baseline)",
                      "set": {"clips": ({"walk": WALK_CLIPS, "duck": DUCK_CLIPS}, "no sit-down data")}},
+    "no_priors": {"base": "paper", "about": "`paper` with every style data-free: the style score's twin",
+                  "set": {"clips": ({}, "no motion data: the task reward alone (Table I)")}},
     "smoke": {"base": "all", "about": "a few iterations in seconds: the end-to-end test", "set": {
         key: (value, "seconds, not a real run") for key, value in (
             ("iterations", 3), ("num_envs", 8), ("save_every", 2), ("ppo.num_steps", 8),
