@@ -14,6 +14,7 @@ sit-down's touchdown, gentler with the reversed stand-up as its prior.
          --gui a live PyBullet window instead, one robot steered by keys
 
 Shell: python evaluate.py eval --checkpoint runs/paper/checkpoint.pt [--robots 32] [--action-noise STD]
+       [--noise-on legs]
        python evaluate.py play --run-name paper
 A checkpoint carries its settings (multiamp.py writes them), so this file needs only
 env_aow.py, ppo.py and motion_data.py beside it. Every robot is scored on its FIRST episode,
@@ -313,6 +314,9 @@ def json_safe(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
+NOISE_JOINTS = {"all": np.arange(env_aow.NUM_ACTIONS), "legs": md.LEG_JOINTS, "wheels": md.WHEEL_JOINTS}
+
+
 def with_noise(act, std, seed: int):
     """act plus N(0, std^2) on every action from a generator of its own (std 0: act itself):
     the policy as training samples it, when std is its learned action std (a float or (A,))."""
@@ -335,21 +339,28 @@ def skill_episodes(act, config: dict, task: str, episodes: int, seed: int, **ove
 
 
 def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = None,
-             action_noise: float = 0.0) -> dict:
+             action_noise: float = 0.0, noise_on: str = "all") -> dict:
     """The skills table of the README, written to eval.json in out_dir (default: beside path);
-    with action_noise > 0 the actions carry that noise and the file is eval_noise<std>.json."""
+    with action_noise > 0 the actions of the joints noise_on (all, legs, wheels) carry that
+    noise and the file is eval_noise<std>.json (eval_noise<std>_legs.json, ...)."""
     if episodes < 1:
         raise EvalError(f"--robots {episodes}: evaluate at least one robot per skill")
     if not action_noise >= 0:
         raise EvalError(f"--action-noise {action_noise}: must be >= 0 (0: the mean action)")
+    if noise_on not in NOISE_JOINTS:
+        raise EvalError(f"--noise-on {noise_on}: one of {', '.join(NOISE_JOINTS)}")
     act, config, iteration = load_policy(path)
     weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
     table = {"checkpoint": str(path), "iteration": iteration, "robots": episodes}
+    std = np.zeros(env_aow.NUM_ACTIONS, np.float32)
+    std[NOISE_JOINTS[noise_on]] = action_noise
     if action_noise:
         table["action_noise"] = action_noise
+        if noise_on != "all":
+            table["action_noise_on"] = noise_on
 
     def episodes_of(task: str, **overrides):
-        return skill_episodes(with_noise(act, action_noise, seed), config, task, episodes, seed, **overrides)
+        return skill_episodes(with_noise(act, std, seed), config, task, episodes, seed, **overrides)
 
     styled = {}                                       # style -> the episodes that show it
     if weight["walk"] > 0:
@@ -370,8 +381,8 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
                 table["switch_stand_to_sit"] = {"success_rate": sit["success_rate"]}
                 styled["sit"] = records
     table["style"] = {name: style_score(name, *records) for name, records in styled.items()}
-    write_eval(Path(out_dir or Path(path).parent) / (f"eval_noise{action_noise:g}.json" if action_noise
-                                                     else "eval.json"), table)
+    name = f"eval_noise{action_noise:g}" + (f"_{noise_on}" if noise_on != "all" else "") if action_noise else "eval"
+    write_eval(Path(out_dir or Path(path).parent) / f"{name}.json", table)
     return table
 
 
@@ -464,7 +475,8 @@ def format_robustness(rows: dict) -> str:
 def format_eval(table: dict) -> str:
     lines = [f"evaluation of {table['checkpoint']} (iteration {table['iteration']}, "
              f"{table['robots']} robots per skill, fixed seed"
-             + (f", action noise std {table['action_noise']:g})" if "action_noise" in table else ")")]
+             + (f", action noise std {table['action_noise']:g}" if "action_noise" in table else "")
+             + (f" on the {table['action_noise_on']}" if "action_noise_on" in table else "") + ")"]
     lines += [f"  {skill:22s} " + ", ".join(f"{k} {v:.3f}" for k, v in values.items())
               for skill, values in table.items() if isinstance(values, dict) and skill != "style"]
     for name, v in table.get("style", {}).items():     # 0.5: moves like its data
@@ -721,6 +733,8 @@ def main(argv=None) -> int:
     e.add_argument("--robots", type=int, default=32, help="robots per skill")
     e.add_argument("--action-noise", type=float, default=0.0, help="std of Gaussian noise on every action "
                    "(0: the mean action; the run's policy/std in metrics.csv: the policy as trained)")
+    e.add_argument("--noise-on", default="all", choices=tuple(NOISE_JOINTS), help="--action-noise on these "
+                   "joints only (the others at the mean action)")
     r = sub.add_parser("robustness", help="every skill under pushes, timed pushes (both ways), the drive "
                        "model, friction and payload changes, the walk on terrain levels -> eval.json's "
                        "robustness table")
@@ -745,7 +759,8 @@ def main(argv=None) -> int:
         path = policy_of(run_dir, args.checkpoint)
         if args.command == "eval":
             out = None if path.name == "checkpoint.pt" else run_dir
-            print(format_eval(evaluate(path, episodes=args.robots, out_dir=out, action_noise=args.action_noise)))
+            print(format_eval(evaluate(path, episodes=args.robots, out_dir=out, action_noise=args.action_noise,
+                                            noise_on=args.noise_on)))
         elif args.command == "robustness":
             out = None if path.name == "checkpoint.pt" else run_dir
             print(format_robustness(robustness(path, episodes=args.robots, out_dir=out)))

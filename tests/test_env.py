@@ -569,6 +569,25 @@ def test_front_wheel_force_carries_its_share_of_the_weight():
     env.close()
 
 
+def test_skid_steering_turns_the_robot_with_its_legs_held():
+    # the wheels alone can turn it: left pair -20 rad/s (2 m/s at the rim), right pair +20, the
+    # legs at the default pose. Without slip that is 2 / 0.3 m half-track = 6.7 rad/s; the long
+    # wheelbase makes the wheels slide sideways, and Bullet turns it at ~0.45 rad/s in place
+    env = make(n=1, weights=(1, 0, 0), reset_joint_noise=0.0, reset_vel_noise=0.0)
+    env.reset()
+    (w,) = env.worlds
+    start = w.pos[0, :2].copy()
+    a = zeros(env)
+    a[:, [3, 11]], a[:, [7, 15]] = -2.0, 2.0                     # LF, LH back; RF, RH forward
+    yaw = []
+    for _ in range(100):                                         # 2 s; the last second measured
+        env.step(a)
+        yaw.append(w.ang_b[0, 2])
+    assert 0.3 < np.mean(yaw[50:]) < 6.7                         # counter-clockwise, slipping
+    assert np.linalg.norm(w.pos[0, :2] - start) < 0.05           # in place
+    env.close()
+
+
 def test_leg_speed_cap_holds_the_legs_at_it():
     top = {}
     for cap in (0.0, 7.5):
