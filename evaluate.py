@@ -381,7 +381,7 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
                 table["switch_stand_to_sit"] = {"success_rate": sit["success_rate"]}
                 styled["sit"] = records
     table["style"] = {name: style_score(name, *records) for name, records in styled.items()}
-    name = f"eval_noise{action_noise:g}" + (f"_{noise_on}" if noise_on != "all" else "") if action_noise else "eval"
+    name = "eval" if not action_noise else f"eval_noise{action_noise:g}" + ("" if noise_on == "all" else f"_{noise_on}")
     write_eval(Path(out_dir or Path(path).parent) / f"{name}.json", table)
     return table
 
