@@ -317,6 +317,17 @@ def json_safe(x):
 NOISE_JOINTS = {"all": np.arange(env_aow.NUM_ACTIONS), "legs": md.LEG_JOINTS, "wheels": md.WHEEL_JOINTS}
 
 
+def noise_std(action_noise: float, noise_on: str = "all") -> np.ndarray:
+    """(A,) std of with_noise: action_noise on the joints NOISE_JOINTS[noise_on], 0 elsewhere."""
+    if not action_noise >= 0:
+        raise EvalError(f"--action-noise {action_noise}: must be >= 0 (0: the mean action)")
+    if noise_on not in NOISE_JOINTS:
+        raise EvalError(f"--noise-on {noise_on}: one of {', '.join(NOISE_JOINTS)}")
+    std = np.zeros(env_aow.NUM_ACTIONS, np.float32)
+    std[NOISE_JOINTS[noise_on]] = action_noise
+    return std
+
+
 def with_noise(act, std, seed: int):
     """act plus N(0, std^2) on every action from a generator of its own (std 0: act itself):
     the policy as training samples it, when std is its learned action std (a float or (A,))."""
@@ -345,15 +356,10 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
     noise and the file is eval_noise<std>.json (eval_noise<std>_legs.json, ...)."""
     if episodes < 1:
         raise EvalError(f"--robots {episodes}: evaluate at least one robot per skill")
-    if not action_noise >= 0:
-        raise EvalError(f"--action-noise {action_noise}: must be >= 0 (0: the mean action)")
-    if noise_on not in NOISE_JOINTS:
-        raise EvalError(f"--noise-on {noise_on}: one of {', '.join(NOISE_JOINTS)}")
+    std = noise_std(action_noise, noise_on)
     act, config, iteration = load_policy(path)
     weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
     table = {"checkpoint": str(path), "iteration": iteration, "robots": episodes}
-    std = np.zeros(env_aow.NUM_ACTIONS, np.float32)
-    std[NOISE_JOINTS[noise_on]] = action_noise
     if action_noise:
         table["action_noise"] = action_noise
         if noise_on != "all":

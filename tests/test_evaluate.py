@@ -146,9 +146,7 @@ def test_action_noise_is_seeded_gaussian_around_the_mean_action():
     with pytest.raises(evaluate.EvalError, match="--noise-on arms"):
         evaluate.evaluate(ROOT / "no_such" / "checkpoint.pt", action_noise=0.5, noise_on="arms")
     # --noise-on legs: the four wheel columns (3, 7, 11, 15) stay at the mean action exactly
-    std = np.zeros(16, np.float32)
-    std[evaluate.NOISE_JOINTS["legs"]] = 0.5
-    a = evaluate.with_noise(mean, std, seed=1)(obs)
+    a = evaluate.with_noise(mean, evaluate.noise_std(0.5, "legs"), seed=1)(obs)
     assert torch.all(a[:, [3, 7, 11, 15]] == 0.3) and abs(a[:, [0, 1, 2, 4]].std().item() - 0.5) < 0.01
 
 
