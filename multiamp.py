@@ -113,8 +113,9 @@ PRESETS = {
         "env.duck_cmd_vx": (0.5, "D12: the duck term alone let the robots crawl"),
         "standup_rsi": (0.25, "D13: balancing and sitting practised before the stand-up is found"),
     }},
-    "paper": {"base": "all", "about": "`make train`: `all` for 1400 iterations",
-              "set": {"iterations": (1400, "D14: at 1000 the stand-up was still being learned")}},
+    "paper": {"base": "all", "about": "`make train`: `all` for 1400 iterations, no entropy bonus",
+              "set": {"iterations": (1400, "D14: at 1000 the stand-up was still being learned"),
+                      "ppo.entropy_coef": (0.0, "D24: without it the mean action tracks the speed and stays up")}},
     # Sec. III-C's robustness measures on top of `paper`: `paper` once it meets the skill
     # targets with them
     "robust": {"base": "paper", "about": "`paper` with Sec. III-C: pushes, timed pushes, drive model, "
