@@ -569,10 +569,30 @@ def test_front_wheel_force_carries_its_share_of_the_weight():
     env.close()
 
 
+def test_skid_steering_turns_the_robot_with_its_legs_held():
+    # the wheels alone can turn it: left pair -20 rad/s (2 m/s at the rim), right pair +20, the
+    # legs at the default pose. Without slip that is 2 / 0.3 m half-track = 6.7 rad/s; the long
+    # wheelbase makes the wheels slide sideways, and Bullet turns it at ~0.45 rad/s in place
+    env = make(n=1, weights=(1, 0, 0), reset_joint_noise=0.0, reset_vel_noise=0.0)
+    env.reset()
+    (w,) = env.worlds
+    start = w.pos[0, :2].copy()
+    a = zeros(env)
+    a[:, [3, 11]], a[:, [7, 15]] = -2.0, 2.0                     # LF, LH back; RF, RH forward
+    yaw = []
+    for _ in range(100):                                         # 2 s; the last second measured
+        env.step(a)
+        yaw.append(w.ang_b[0, 2])
+    assert 0.3 < np.mean(yaw[50:]) < 6.7                         # counter-clockwise, slipping
+    assert np.linalg.norm(w.pos[0, :2] - start) < 0.05           # in place
+    env.close()
+
+
 def test_opposite_wheel_speeds_bend_the_held_legs_instead_of_turning_the_robot():
-    # why a turn on the wheels is hard here: left pair -3 rad/s, right pair +3 (0.3 m/s at the
-    # rim), the legs at the default targets (HFE 0.4 rad front). The wheels' sideways friction
-    # resists the turn more than the leg PD (80 Nm/rad) holds the legs, so the hips give way:
+    # why a slow turn on the wheels is hard here (the skid above takes 20 rad/s for ~0.45 rad/s):
+    # left pair -3 rad/s, right pair +3 (0.3 m/s at the rim), the legs at the default targets
+    # (HFE 0.4 rad front). The wheels' sideways friction resists the turn more than the leg PD
+    # (80 Nm/rad) holds the legs, so the hips give way:
     # measured, LF HFE at ~1.25 rad, the base sagging to ~0.24 m, the yaw rate ~0.1 rad/s
     env = make(n=1, weights=(1, 0, 0), reset_joint_noise=0.0, reset_vel_noise=0.0)
     env.reset()
