@@ -5,7 +5,8 @@ Reinforcement Learning" (arXiv:2203.14912). Sec. III names one source per prior;
 is followed here with what this project has, so the clips fit the robot that learns from them:
   - walk (Sec. III: "another RL controller"): the walk teacher (preset walk_teacher: the walk
     task alone, no style data), driven in env_aow.py at a grid of commands that includes
-    turning and recorded at 50 Hz, one file per command, clips off their command left out;
+    turning and recorded by its mean action at 50 Hz, one file per command, clips off their
+    command left out;
   - duck (Sec. III: "trajectory optimisation, tracked by MPC"): knots of the base height and
     the wheel placements optimised on a kinematic leg model (numpy, finite-difference
     gradients, Adam), then tracked in env_aow.py by joint PD + static gravity feed-forward +
@@ -31,7 +32,6 @@ K optimisation knots, M dense time samples of the optimisation.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import shutil
 import sys
@@ -73,10 +73,9 @@ class GenSettings:
     target's 0.2)."""
     walk_tol_yaw: float = 0.1
     """rad/s, largest |mean yaw rate - command| of a kept teacher clip (chosen, as walk_tol_vx)."""
-    noisy_teachers: tuple = ("walk_teacher",)
-    """teachers whose actions are sampled with their learned std (policy.json action_std), as
-    in their training, seeded per recording; the others act by their mean. The walker turns
-    only with its noise: a turn is a skid of the wheels (EXPERIMENTS.md, action-noise)."""
+    walk_support: int = 2
+    """wheels on the ground (centre within 5 mm of one radius) in every frame of a kept walk
+    clip: a gait, not a hop (chosen; the teacher's transient at vx 0.4, yaw -0.4 had none)."""
     leg_ki: float = 1.0
     """1/s, integral gain on leg-joint errors, added to the targets: removes the residual
     sag the static feed-forward misses (chosen low: 4 /s without the damping terms below
@@ -284,24 +283,14 @@ class RecordError(RuntimeError):
 
 
 def load_teacher(name: str):
-    """(act: raw obs -> mean action, the teacher run's settings, its action std (A,)) of
-    data/policies/<name>/."""
+    """(act: raw obs -> mean action, the teacher run's settings) of data/policies/<name>/;
+    every teacher is recorded by its mean action, deterministically."""
     import evaluate
     path = TEACHERS / name / "policy.pt"
     if not path.is_file():
         raise RecordError(f"{path}: no such teacher; `make teachers` trains and ships it")
     act, config, _ = evaluate.load_policy(path)
-    std = json.loads(path.with_name("policy.json").read_text()).get("action_std")
-    if std is None:
-        raise RecordError(f"{path.with_name('policy.json')}: no action_std; ship the teacher again")
-    return act, config, std
-
-
-def teacher_act(act, std, name: str, seed: int, s: GenSettings = S):
-    """The teacher's mean action, or for s.noisy_teachers one sampled with its std from a
-    generator seeded for this one recording (so each clip regenerates alone)."""
-    import evaluate
-    return evaluate.with_noise(act, std, seed) if name in s.noisy_teachers else act
+    return act, config
 
 
 def teacher_env(config: dict, task: int, **overrides):
@@ -345,18 +334,16 @@ def too_fast(frames: np.ndarray, s: GenSettings = S):
     return int(k), md.JOINT_NAMES[md.LEG_JOINTS[j]], float(qd[k, j])
 
 
-def record_walk_teacher(act, config, std, s: GenSettings = S):
-    """One recording per (vx, yaw) of s.teacher_walk_commands after s.walk_settle_s of driving,
-    each with a noise seed of its own command. -> kept [(Clip, (vx, yaw))], left out [((vx, yaw), why)]"""
+def record_walk_teacher(act, config, s: GenSettings = S):
+    """One recording per (vx, yaw) of s.teacher_walk_commands after s.walk_settle_s of driving.
+    -> kept [(Clip, (vx, yaw))], left out [((vx, yaw), why)]"""
     settle, record = int(round(s.walk_settle_s / s.dt)), int(round(s.walk_record_s / s.dt))
     kept, left_out = [], []
     for vx, yaw in s.teacher_walk_commands:
         env = teacher_env(config, env_aow.TASK_WALK, cmd_vx=(vx, vx), cmd_vy=(0.0, 0.0), cmd_yaw=(yaw, yaw),
                           episode_s=s.walk_settle_s + s.walk_record_s + 1.0)
         try:
-            seed = int(round(100 * (vx + 10))) * 10_000 + int(round(100 * (yaw + 10)))   # the command's own
-            frames, _, fell = drive(teacher_act(act, std, "walk_teacher", seed, s), env, settle + record,
-                                    keep_from=settle)
+            frames, _, fell = drive(act, env, settle + record, keep_from=settle)
         finally:
             env.close()
         if fell is not None:
@@ -368,6 +355,11 @@ def record_walk_teacher(act, config, std, s: GenSettings = S):
             continue
         if fast := too_fast(frames, s):
             left_out.append(((vx, yaw), f"{fast[1]} at {fast[2]:.1f} rad/s > {s.leg_vel_limit}"))
+            continue
+        down = (np.abs(wheel_heights(frames) - WHEEL_RADIUS) < 0.005).sum(1)     # (F,)
+        if down.min() < s.walk_support:
+            left_out.append(((vx, yaw), f"{down.min()} wheels on the ground at {np.argmin(down) * s.dt:.2f} s "
+                                        f"of the recording (fewer than {s.walk_support})"))
             continue
         kept.append((md.Clip(walk_name(vx, yaw), frames, s.dt, "Clamp"), (vx, yaw)))
     return kept, left_out
@@ -559,7 +551,7 @@ def make_duck(s: GenSettings = S):
 # =========================================================================================
 # Stand-up: the stand-up teacher's recording; the sit-down is its reversal
 # =========================================================================================
-def record_standup(act, config, std, s: GenSettings = S) -> md.Clip:
+def record_standup(act, config, s: GenSettings = S) -> md.Clip:
     """From rest on four wheels until the robot has stood on its hind wheels for
     s.standup_hold_s, one recording; RecordError if it falls, kneels (a thigh or shank on
     the ground) or does not stand within s.standup_max_s."""
@@ -568,7 +560,7 @@ def record_standup(act, config, std, s: GenSettings = S) -> md.Clip:
                       nav_yaw=(0.0, 0.0), sit_time_s=(s.standup_max_s + 1.0,) * 2,
                       episode_s=s.standup_max_s + 2.0 + config["env"]["sit_buffer_s"])
     try:
-        frames, rec, fell = drive(teacher_act(act, std, "standup_teacher", 0, s), env, steps)
+        frames, rec, fell = drive(act, env, steps)
     finally:
         env.close()
     if fell is not None:

@@ -157,13 +157,13 @@ def test_driving_clips_are_upright_with_the_wheels_on_the_ground(path):
     gravity_z = md.phi_of_frames(f)[:, md.PHI_SLICES["gravity_b"]][:, 2]
     assert gravity_z.max() < -0.9                              # the trunk within 25 deg of level
     # wheel centres one radius over the ground (the sim's contact sinks < 1 mm): the duck keeps all
-    # four there; the walk teacher's jittering legs lift a wheel now and then (measured: at
-    # most 4.6 cm, three or four wheels down in 95.5 % of the frames or more, one at least always)
+    # four there; the walk teacher steps in its turns, a wheel up to 5.2 cm (measured), and the
+    # recorder keeps two down in every frame (GenSettings.walk_support), three in 97.5 % or more
     down = (np.abs(wheel_heights(f) - WHEEL_RADIUS) < 0.005).sum(1)          # (F,) wheels on the ground
     if path.stem == "duck":
         assert (down == 4).all()
     else:
-        assert (down >= 1).all() and (down >= 3).mean() > 0.95 and wheel_heights(f).max() < WHEEL_RADIUS + 0.06
+        assert (down >= 2).all() and (down >= 3).mean() > 0.95 and wheel_heights(f).max() < WHEEL_RADIUS + 0.06
 
 
 def test_walk_clips_follow_their_command_and_the_turning_ones_turn():
@@ -361,7 +361,7 @@ def test_duck_optimisation_short_run_clears_the_table():
 
 @pytest.mark.slow
 def test_the_shipped_teachers_regenerate_the_committed_clips():
-    # Deterministic end to end: the same TorchScript teacher, env and noise seed give the
+    # Deterministic end to end: the same TorchScript teacher (its mean action) and env give the
     # committed frames back bit for bit (JSON keeps doubles exactly); a change to the env's
     # dynamics or to a teacher shows here first. The stand-up whole, one turning walk clip
     # for its first 0.1 s after the run-up.
@@ -391,15 +391,23 @@ def untrained_teacher(preset: str):
 
 
 def test_teacher_recorder_refuses_an_untrained_policy():
-    std = [0.5] * 16                                          # the presets' initial action std
     act, config = untrained_teacher("standup_teacher")
     with pytest.raises(gen.RecordError, match="stand-up teacher: (the robot fell|did not stand|a thigh)"):
-        gen.record_standup(act, config, std, gen.GenSettings(standup_max_s=3.0))
+        gen.record_standup(act, config, gen.GenSettings(standup_max_s=3.0))
     act, config = untrained_teacher("walk_teacher")
-    kept, left_out = gen.record_walk_teacher(act, config, std, gen.GenSettings(
+    kept, left_out = gen.record_walk_teacher(act, config, gen.GenSettings(
         teacher_walk_commands=((0.8, 0.4),), walk_settle_s=1.0, walk_record_s=1.0))
     assert kept == [] and left_out[0][0] == (0.8, 0.4)
     assert left_out[0][1].startswith(("fell at", "drove vx"))
+
+
+def test_walk_recorder_refuses_a_clip_with_too_few_wheels_down():
+    # the shipped teacher standing still keeps all four wheels down, so asking for five (more
+    # than it has) must leave that clip out and say how many were down and when
+    s = gen.GenSettings(walk_record_s=0.1, teacher_walk_commands=((0.0, 0.0),), walk_support=5)
+    kept, left_out = gen.record_walk_teacher(*gen.load_teacher("walk_teacher"), s)
+    assert kept == [] and left_out == [((0.0, 0.0), "4 wheels on the ground at 0.00 s of the recording "
+                                                    "(fewer than 5)")]
 
 
 def test_a_missing_teacher_or_run_is_named(tmp_path):
@@ -407,33 +415,6 @@ def test_a_missing_teacher_or_run_is_named(tmp_path):
         gen.load_teacher("no_such_teacher")
     with pytest.raises(gen.RecordError, match="walk_teacher/checkpoint.pt: train it first"):
         gen.ship_teachers(tmp_path)
-
-
-def test_teacher_noise_samples_with_the_shipped_std(tmp_path, monkeypatch):
-    import json
-    import torch
-
-    class Still(torch.nn.Module):                       # a "teacher" whose mean action is 0
-        def forward(self, obs):
-            return torch.zeros(obs.shape[0], 16)
-    (tmp_path / "t").mkdir()
-    torch.jit.script(Still()).save(str(tmp_path / "t" / "policy.pt"))
-    about = {"iteration": 1, "config": {}}
-    (tmp_path / "t" / "policy.json").write_text(json.dumps(about))
-    monkeypatch.setattr(gen, "TEACHERS", tmp_path)
-    with pytest.raises(gen.RecordError, match="t/policy.json: no action_std"):
-        gen.load_teacher("t")
-    std = np.linspace(0.1, 1.0, 16).tolist()            # one std per action
-    (tmp_path / "t" / "policy.json").write_text(json.dumps({**about, "action_std": std}))
-    act, _, shipped = gen.load_teacher("t")
-    assert shipped == std
-    s = gen.GenSettings(noisy_teachers=("t",))
-    assert gen.teacher_act(act, std, "other", 0, s)(torch.ones(5, 63)).abs().max() == 0   # the mean
-    a = gen.teacher_act(act, std, "t", 0, s)(torch.ones(20000, 63))
-    # the sample std of 20,000 draws is within 3 % of the true one (its own spread: 0.5 %)
-    np.testing.assert_allclose(a.std(0).numpy(), std, rtol=0.03)
-    again = gen.teacher_act(act, std, "t", 0, s)(torch.ones(20000, 63))
-    assert torch.equal(a, again)                         # a recording's seed repeats it
 
 
 def test_too_fast_names_the_first_leg_joint_over_the_urdf_limit():
