@@ -260,10 +260,10 @@ def test_sitdown_is_the_reversed_standup():
 
 @pytest.mark.parametrize("path", WALKS[:3] + [DATA / "standup.json", DATA / "sitdown.json"], ids=lambda p: p.stem)
 def test_teacher_velocities_agree_with_their_positions(path):
-    # A teacher's joints jitter at 50 Hz (the walker with its noise, both at the 7.5 rad/s cap), so
-    # a central difference over 0.04 s and the sim's velocity at the frame differ by up to the
+    # A teacher's legs move fast (the turning walker's steps, both at the 7.5 rad/s cap), so a
+    # central difference over 0.04 s and the sim's velocity at the frame differ by up to the
     # velocities themselves; their regression slope and correlation still say whether the stored
-    # velocities are the positions' (measured: slopes 1.00-1.27, correlations 0.74-1.00 per group).
+    # velocities are the positions' (measured: slopes 0.98-1.21, correlations 0.77-1.00 per group).
     # Caught: a wrong sign (slope -1), scale (degrees: 57) or joint order (correlation ~0).
     c = md.load_clip(path)
     fd, f = md.finite_difference_velocities(c), c.frames
