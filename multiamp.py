@@ -152,7 +152,7 @@ PRESETS = {
                              "standup_rsi": (0.0, "no stand-up robots"),
                              "env.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
                              "ppo.entropy_coef": (0.0, "D18: without it the mean action learns to turn"),
-                             "iterations": (1500, "D21: its mean action follows 20 of 30 commands by then")}},
+                             "iterations": (1500, "D21: its mean action follows 19 of 30 commands by then")}},
     "standup_teacher": {"base": "all", "about": "the stand-up task alone, data-free: records data/standup.json",
                         "set": {"task_weights": ((0.0, 0.0, 1.0), "the stand-up only"),
                                 "clips": ({}, "data-free: the task reward alone (Sec. III-B)"),
