@@ -107,8 +107,10 @@ class PPOConfig:
     """True: the clipped value loss of rsl_rl (value moves at most clip_param a step from the
     roll-out's V); False: the plain squared error (stable-baselines3's default)."""
     advantage_norm: str = "rollout"
-    """advantages scaled to mean 0, std 1 over the whole roll-out ("rollout", rsl_rl 1.0.2) or
-    over each mini-batch ("minibatch", stable-baselines3, CleanRL)."""
+    """advantages scaled to mean 0, std 1 over the whole roll-out ("rollout", rsl_rl 1.0.2),
+    over each mini-batch ("minibatch", stable-baselines3, CleanRL), or over each group of envs
+    of the roll-out separately ("group": PPO.env_groups, e.g. one group per task, so a task
+    with small returns is not outweighed by one with large; as PopArt's per-task scaling)."""
     adam_eps: float = 1e-8
     """Adam's epsilon (PyTorch's default, rsl_rl; stable-baselines3: 1e-5)."""
     seed: int = 0
@@ -129,7 +131,8 @@ def check_ppo_config(cfg: PPOConfig) -> None:
               "lr_min", "lr_max", "clip_param", "max_grad_norm", "init_std")]
     rules += [(name, lambda v: v >= 0, ">= 0") for name in ("value_coef", "entropy_coef", "obs_norm_eps")]
     rules += [("adam_eps", lambda v: v > 0, "> 0"),
-              ("advantage_norm", lambda v: v in ("rollout", "minibatch"), "'rollout' or 'minibatch'")]
+              ("advantage_norm", lambda v: v in ("rollout", "minibatch", "group"),
+               "'rollout', 'minibatch' or 'group'")]
     rules += [("gamma", lambda v: 0 < v <= 1, "in (0, 1]"), ("lam", lambda v: 0 <= v <= 1, "in [0, 1]"),
               ("schedule", lambda v: v in ("adaptive", "fixed"), "'adaptive' or 'fixed'"),
               ("activation", lambda v: v in ACTIVATIONS, f"one of {sorted(ACTIVATIONS)}"),
@@ -180,9 +183,16 @@ def compute_gae(rewards, values, dones, last_values, gamma: float, lam: float):
     return advantages, advantages + values
 
 
-def normalize_advantages(advantages):
-    """A_hat = (A - mean(A)) / (std(A) + 1e-8), over all the samples given."""
-    return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+def normalize_advantages(advantages, groups=None):
+    """A_hat = (A - mean(A)) / (std(A) + 1e-8), over all the samples given, or with groups
+    ((N,) ints, advantages (T, N)) over the columns of each group separately."""
+    if groups is None:
+        return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    out = torch.empty_like(advantages)
+    for g in torch.unique(groups):
+        cols = groups == g
+        out[:, cols] = normalize_advantages(advantages[:, cols])
+    return out
 
 
 def surrogate_loss(log_prob, old_log_prob, advantages, clip_param: float):
@@ -365,6 +375,7 @@ class PPO:
         self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=cfg.learning_rate,
                                           eps=cfg.adam_eps)
         self.storage = RolloutStorage(cfg.num_steps, num_envs, num_obs, num_actions, self.device)
+        self.env_groups = None  # (N,) ints: the groups of advantage_norm="group" (set by the user)
         self.training = True
 
     # --- modes -------------------------------------------------------------------------
@@ -428,7 +439,11 @@ class PPO:
         last_values = self.actor_critic.value(self._normalize(last_obs))  # (N,)
         adv, s.returns = compute_gae(s.rewards, s.values, s.dones, last_values,
                                      self.cfg.gamma, self.cfg.lam)
-        s.advantages = normalize_advantages(adv) if self.cfg.advantage_norm == "rollout" else adv
+        norm = self.cfg.advantage_norm
+        if norm == "group" and self.env_groups is None:
+            raise RuntimeError("advantage_norm='group' needs PPO.env_groups, one group per env")
+        s.advantages = (normalize_advantages(adv) if norm == "rollout" else
+                        normalize_advantages(adv, self.env_groups) if norm == "group" else adv)
         s.finished = True
 
     # --- update ------------------------------------------------------------------------

@@ -420,3 +420,23 @@ def test_the_loop_sets_the_env_curricula_before_each_iteration_and_logs_them(tmp
     assert seen == [(0, 0), (1, steps), (2, 2 * steps)]           # before each roll-out
     with open(tmp_path / "metrics.csv") as f:
         assert [float(r["env/limit"]) for r in csv.DictReader(f)] == [10.0, 9.0, 8.0]
+
+
+def test_the_loop_hands_the_env_robot_tasks_to_ppo_for_per_task_advantages(tmp_path, monkeypatch):
+    torch.set_num_threads(1)
+    seen = []
+
+    class WithTasks(PointMassEnv):                 # robots 0-2 one task, 3-7 another
+        robot_tasks = [0, 0, 0, 1, 1, 1, 1, 1]
+
+    original = multiamp.PPO.finish_rollout
+    monkeypatch.setattr(multiamp.PPO, "finish_rollout", lambda self, obs: (
+        original(self, obs), seen.append(self.storage.advantages.clone()))[0])
+    cfg = small_config(iterations=1)
+    cfg.ppo.advantage_norm = "group"
+    agent, _, _ = multiamp.learn(WithTasks(8, episode_steps=100), [motion_sampler(0), None], cfg,
+                                 tmp_path, progress=False)
+    assert agent.env_groups.tolist() == WithTasks.robot_tasks
+    for cols in ([0, 1, 2], [3, 4, 5, 6, 7]):      # each task's advantages: mean 0, std 1
+        assert abs(seen[0][:, cols].mean().item()) < 1e-5
+        assert seen[0][:, cols].std().item() == pytest.approx(1.0, abs=1e-4)

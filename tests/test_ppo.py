@@ -247,6 +247,36 @@ def test_advantage_normalisation_per_roll_out_or_per_mini_batch():
         check_ppo_config(small_cfg(advantage_norm="batch"))
 
 
+def test_advantage_normalisation_per_group_of_envs():
+    # columns (envs) 0, 2 in group 0, column 1 in group 1; T = 2 steps:
+    # group 0 holds 1, 3, 5, 7: mean 4, unbiased std sqrt((9 + 1 + 1 + 9) / 3) = sqrt(20/3) = 2.582
+    # group 1 holds 100, 300: mean 200, std sqrt((1e4 + 1e4) / 1) = 141.42 -> -0.7071, +0.7071
+    adv = torch.tensor([[1.0, 100.0, 3.0], [5.0, 300.0, 7.0]])
+    out = normalize_advantages(adv, torch.tensor([0, 1, 0]))
+    s0 = math.sqrt(20 / 3)
+    torch.testing.assert_close(out, torch.tensor([[-3 / s0, -0.70711, -1 / s0], [1 / s0, 0.70711, 3 / s0]]),
+                               atol=1e-4, rtol=0)
+    # over the whole roll-out group 1's large values would squash group 0 to about -0.6 .. -0.5
+    assert normalize_advantages(adv)[:, [0, 2]].abs().max() < 0.62
+    # one group for all = the roll-out's scaling
+    torch.testing.assert_close(normalize_advantages(adv, torch.zeros(3, dtype=torch.long)), normalize_advantages(adv))
+    env = PointMass(4, seed=5)
+    ppo = PPO(6, 2, 4, small_cfg(num_steps=4, advantage_norm="group"))
+    obs = env.obs()
+    for _ in range(4):
+        act = ppo.act(obs)
+        next_obs, reward, done, time_out = env.step(act.actions)
+        ppo.store(obs, act, reward, done, time_out)
+        obs = next_obs
+    with pytest.raises(RuntimeError, match="needs PPO.env_groups"):
+        ppo.finish_rollout(obs)
+    ppo.env_groups = torch.tensor([0, 0, 1, 1])
+    ppo.finish_rollout(obs)
+    for cols in ([0, 1], [2, 3]):                                  # each group: mean 0, std 1
+        assert abs(ppo.storage.advantages[:, cols].mean().item()) < 1e-6
+        assert ppo.storage.advantages[:, cols].std().item() == pytest.approx(1.0, abs=1e-5)
+
+
 def test_adam_eps_reaches_the_optimiser():
     assert PPO(6, 2, 4, small_cfg()).optimizer.param_groups[0]["eps"] == 1e-8      # PyTorch's, rsl_rl
     assert PPO(6, 2, 4, small_cfg(adam_eps=1e-5)).optimizer.param_groups[0]["eps"] == 1e-5
