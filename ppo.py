@@ -88,6 +88,9 @@ class PPOConfig:
     """actor MLP widths (legged_gym, rough terrain)."""
     critic_hidden: tuple = (512, 256, 128)
     """critic MLP widths (legged_gym)."""
+    num_std_groups: int = 1
+    """learned action stds: 1, one for every env (rsl_rl); G > 1, one per group of envs
+    (PPO.env_groups, ints in [0, G)), so one task's exploration does not set another's."""
     normalize_obs: bool = True
     """running mean/std observation normaliser (rsl_rl EmpiricalNormalization; legged_gym
     itself scales observations by hand instead)."""
@@ -126,7 +129,8 @@ SB3_STYLE = dict(activation="tanh", orthogonal_init=True, clip_value_loss=False,
 def check_ppo_config(cfg: PPOConfig) -> None:
     """Refuse a setting PPO cannot run with: ValueError naming the field, value and range."""
     widths_ok = lambda v: len(v) > 0 and all(isinstance(w, int) and w >= 1 for w in v)  # noqa: E731
-    rules = [(name, lambda v: v >= 1, ">= 1") for name in ("num_steps", "num_epochs", "num_minibatches")]
+    rules = [(name, lambda v: v >= 1, ">= 1") for name in ("num_steps", "num_epochs", "num_minibatches",
+                                                           "num_std_groups")]
     rules += [(name, lambda v: v > 0, "> 0") for name in ("learning_rate", "desired_kl", "lr_factor",
               "lr_min", "lr_max", "clip_param", "max_grad_norm", "init_std")]
     rules += [(name, lambda v: v >= 0, ">= 0") for name in ("value_coef", "entropy_coef", "obs_norm_eps")]
@@ -305,12 +309,16 @@ class ActorCritic(nn.Module):
         ortho = cfg.orthogonal_init
         self.actor = mlp(num_obs, tuple(cfg.actor_hidden), num_actions, cfg.activation, 0.01 if ortho else None)
         self.critic = mlp(num_obs, tuple(cfg.critic_hidden), 1, cfg.activation, 1.0 if ortho else None)
-        self.log_std = nn.Parameter(torch.full((num_actions,), math.log(cfg.init_std)))  # (A,)
+        shape = (num_actions,) if cfg.num_std_groups == 1 else (cfg.num_std_groups, num_actions)
+        self.log_std = nn.Parameter(torch.full(shape, math.log(cfg.init_std)))  # (A,) or (G, A)
 
-    def mean_std(self, obs_n: torch.Tensor):
-        """obs_n: (n, O) normalised -> mu (n, A), sigma (n, A)."""
+    def mean_std(self, obs_n: torch.Tensor, groups: torch.Tensor = None):
+        """obs_n: (n, O) normalised, groups: (n,) each row's std group (G > 1 only) ->
+        mu (n, A), sigma (n, A)."""
         mu = self.actor(obs_n)
-        return mu, self.log_std.exp().expand_as(mu)
+        if self.log_std.dim() == 1:
+            return mu, self.log_std.exp().expand_as(mu)
+        return mu, self.log_std.exp()[groups]
 
     def value(self, obs_n: torch.Tensor) -> torch.Tensor:
         return self.critic(obs_n).squeeze(-1)  # (n,)
@@ -393,6 +401,15 @@ class PPO:
     def _normalize(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor_critic.normalizer(obs.to(self.device, torch.float32))
 
+    def _groups(self):
+        """env_groups (N,) where the stds are per group; refused when they are missing."""
+        if self.cfg.num_std_groups == 1:
+            return None
+        g, G = self.env_groups, self.cfg.num_std_groups
+        if g is None or g.shape != (self.num_envs,) or not 0 <= int(g.min()) <= int(g.max()) < G:
+            raise RuntimeError(f"num_std_groups={G} needs PPO.env_groups: ({self.num_envs},) ints in [0, {G})")
+        return g
+
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> Act:
         """obs: (N, O) raw. Samples a ~ N(mu(s), sigma^2) with PPO's own generator."""
@@ -400,7 +417,7 @@ class PPO:
         if self.training and isinstance(self.actor_critic.normalizer, ObsNormalizer):
             self.actor_critic.normalizer.update(obs)
         obs_n = self._normalize(obs)  # (N, O)
-        mu, sigma = self.actor_critic.mean_std(obs_n)  # (N, A) each
+        mu, sigma = self.actor_critic.mean_std(obs_n, self._groups())  # (N, A) each
         noise = torch.randn(mu.shape, generator=self.generator, device=self.device)
         # a = mu + sigma * xi,  xi ~ N(0, I)
         actions = mu + sigma * noise  # (N, A)
@@ -461,12 +478,14 @@ class PPO:
         old_mu, old_sigma = flat(s.mean), flat(s.std)
         adv, ret = flat(s.advantages), flat(s.returns)
         sums = dict.fromkeys(("value", "surrogate", "entropy", "kl", "clip"), 0.0)
+        groups = self._groups()
+        groups = None if groups is None else groups.repeat(s.T)  # (B,): sample t * N + n is env n's
         num_updates = 0
         for _ in range(cfg.num_epochs):
             order = torch.randperm(B, generator=self.generator, device=self.device)
             for k in range(cfg.num_minibatches):
                 idx = order[k * M:(k + 1) * M]  # (M,)
-                mu, sigma = self.actor_critic.mean_std(obs[idx])  # (M, A)
+                mu, sigma = self.actor_critic.mean_std(obs[idx], None if groups is None else groups[idx])
                 log_prob = gaussian_log_prob(actions[idx], mu, sigma)  # (M,)
                 entropy = gaussian_entropy(sigma).mean()
                 values = self.actor_critic.value(obs[idx])  # (M,)
@@ -496,13 +515,15 @@ class PPO:
                 num_updates += 1
         s.clear()
         m = {k: v / num_updates for k, v in sums.items()}
+        std = self.actor_critic.log_std.detach().exp()  # (A,) or (G, A)
         return {
             "losses/value": m["value"],
             "losses/surrogate": m["surrogate"],
             "losses/entropy": m["entropy"],
             "policy/kl": m["kl"],
             "policy/learning_rate": float(self.learning_rate),
-            "policy/std": self.actor_critic.log_std.detach().exp().mean().item(),
+            "policy/std": std.mean().item(),
+            **({f"policy/std/group{g}": row.mean().item() for g, row in enumerate(std)} if std.dim() == 2 else {}),
             "policy/clip_fraction": m["clip"],
         }
 

@@ -497,3 +497,40 @@ def test_sb3_style_names_real_fields_each_changed_from_its_default():
     assert set(ppo.SB3_STYLE) <= set(defaults)
     assert all(defaults[k] != v for k, v in ppo.SB3_STYLE.items()), ppo.SB3_STYLE
     ppo.check_ppo_config(PPOConfig(**ppo.SB3_STYLE))                 # a runnable configuration
+
+
+def test_one_action_std_per_group_of_envs():
+    cfg = small_cfg(num_steps=4, num_std_groups=2, init_std=0.5)
+    ppo = PPO(6, 2, 4, cfg)
+    assert ppo.actor_critic.log_std.shape == (2, 2)
+    env = PointMass(4, seed=5)
+    with pytest.raises(RuntimeError, match=r"num_std_groups=2 needs PPO.env_groups: \(4,\) ints in \[0, 2\)"):
+        ppo.act(env.obs())
+    ppo.env_groups = torch.tensor([0, 0, 1, 2])                  # group 2 does not exist
+    with pytest.raises(RuntimeError, match="needs PPO.env_groups"):
+        ppo.act(env.obs())
+    ppo.env_groups = torch.tensor([0, 0, 1, 1])
+    with torch.no_grad():
+        ppo.actor_critic.log_std[1] = math.log(0.1)              # group 1 explores ten times less
+    act = ppo.act(env.obs())
+    torch.testing.assert_close(act.std, torch.tensor([[0.5, 0.5], [0.5, 0.5], [0.1, 0.1], [0.1, 0.1]]))
+    # a loss on group 0's rows alone moves group 0's std alone: d/dlog_sigma of log N is
+    # (a - mu)^2 / sigma^2 - 1 on group 0's log_std and exactly 0 on group 1's
+    mu, sigma = ppo.actor_critic.mean_std(ppo._normalize(env.obs()), ppo.env_groups)
+    gaussian_log_prob(act.actions, mu, sigma)[:2].sum().backward()
+    grad = ppo.actor_critic.log_std.grad
+    assert torch.all(grad[1] == 0) and torch.all(grad[0] != 0)
+    ppo.actor_critic.zero_grad()
+    obs = env.obs()
+    for _ in range(4):
+        act = ppo.act(obs)
+        next_obs, reward, done, time_out = env.step(act.actions)
+        ppo.store(obs, act, reward, done, time_out)
+        obs = next_obs
+    ppo.finish_rollout(obs)
+    m = ppo.update()
+    assert m["policy/std/group1"] < 0.11 < 0.45 < m["policy/std/group0"]      # each kept its own
+    assert m["policy/std"] == pytest.approx((m["policy/std/group0"] + m["policy/std/group1"]) / 2)
+    assert not ppo.act_inference(obs).requires_grad                          # the mean: no std used
+    with pytest.raises(ValueError, match="num_std_groups=0"):
+        check_ppo_config(small_cfg(num_std_groups=0))
