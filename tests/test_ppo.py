@@ -60,8 +60,8 @@ class PointMass:
         return self.obs(), reward, done, time_out
 
 
-def rollout_and_update(ppo: PPO, env: PointMass, obs):
-    """One PPO iteration; returns (next obs, metrics, actions of every step)."""
+def fill_rollout(ppo: PPO, env: PointMass, obs):
+    """num_steps of act, env step, store; returns (last obs, actions of every step)."""
     taken = []
     for _ in range(ppo.cfg.num_steps):
         act = ppo.act(obs)
@@ -69,8 +69,14 @@ def rollout_and_update(ppo: PPO, env: PointMass, obs):
         ppo.store(obs, act, reward, done, time_out)
         taken.append(act.actions)
         obs = next_obs
+    return obs, torch.stack(taken)
+
+
+def rollout_and_update(ppo: PPO, env: PointMass, obs):
+    """One PPO iteration; returns (next obs, metrics, actions of every step)."""
+    obs, taken = fill_rollout(ppo, env, obs)
     ppo.finish_rollout(obs)
-    return obs, ppo.update(), torch.stack(taken)
+    return obs, ppo.update(), taken
 
 
 def evaluate(ppo: PPO, num_envs: int = 256, seed: int = 123) -> float:
@@ -228,12 +234,7 @@ def test_advantage_normalisation_per_roll_out_or_per_mini_batch():
     env = PointMass(16, seed=5)
     for mode in ("rollout", "minibatch"):
         ppo = PPO(6, 2, 16, small_cfg(num_steps=8, advantage_norm=mode))
-        obs = env.obs()
-        for _ in range(8):
-            act = ppo.act(obs)
-            next_obs, reward, done, time_out = env.step(act.actions)
-            ppo.store(obs, act, reward, done, time_out)
-            obs = next_obs
+        obs, _ = fill_rollout(ppo, env, env.obs())
         ppo.finish_rollout(obs)
         s = ppo.storage
         raw, _ = compute_gae(s.rewards, s.values, s.dones, ppo.actor_critic.value(ppo._normalize(obs)).detach(),
@@ -262,12 +263,7 @@ def test_advantage_normalisation_per_group_of_envs():
     torch.testing.assert_close(normalize_advantages(adv, torch.zeros(3, dtype=torch.long)), normalize_advantages(adv))
     env = PointMass(4, seed=5)
     ppo = PPO(6, 2, 4, small_cfg(num_steps=4, advantage_norm="group"))
-    obs = env.obs()
-    for _ in range(4):
-        act = ppo.act(obs)
-        next_obs, reward, done, time_out = env.step(act.actions)
-        ppo.store(obs, act, reward, done, time_out)
-        obs = next_obs
+    obs, _ = fill_rollout(ppo, env, env.obs())
     with pytest.raises(RuntimeError, match="needs PPO.env_groups"):
         ppo.finish_rollout(obs)
     ppo.env_groups = torch.tensor([0, 0, 1, 1])
@@ -521,14 +517,7 @@ def test_one_action_std_per_group_of_envs():
     grad = ppo.actor_critic.log_std.grad
     assert torch.all(grad[1] == 0) and torch.all(grad[0] != 0)
     ppo.actor_critic.zero_grad()
-    obs = env.obs()
-    for _ in range(4):
-        act = ppo.act(obs)
-        next_obs, reward, done, time_out = env.step(act.actions)
-        ppo.store(obs, act, reward, done, time_out)
-        obs = next_obs
-    ppo.finish_rollout(obs)
-    m = ppo.update()
+    obs, m = rollout_and_update(ppo, env, env.obs())[:2]
     assert m["policy/std/group1"] < 0.11 < 0.45 < m["policy/std/group0"]      # each kept its own
     assert m["policy/std"] == pytest.approx((m["policy/std/group0"] + m["policy/std/group1"]) / 2)
     assert not ppo.act_inference(obs).requires_grad                          # the mean: no std used
