@@ -113,7 +113,8 @@ class PPOConfig:
     """advantages scaled to mean 0, std 1 over the whole roll-out ("rollout", rsl_rl 1.0.2),
     over each mini-batch ("minibatch", stable-baselines3, CleanRL), or over each group of envs
     of the roll-out separately ("group": PPO.env_groups, e.g. one group per task, so a task
-    with small returns is not outweighed by one with large; as PopArt's per-task scaling)."""
+    with small returns is not outweighed by one with large, as multi-task PopArt (Hessel et al.
+    2019) scales each task's updates)."""
     adam_eps: float = 1e-8
     """Adam's epsilon (PyTorch's default, rsl_rl; stable-baselines3: 1e-5)."""
     seed: int = 0
@@ -383,7 +384,7 @@ class PPO:
         self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=cfg.learning_rate,
                                           eps=cfg.adam_eps)
         self.storage = RolloutStorage(cfg.num_steps, num_envs, num_obs, num_actions, self.device)
-        self.env_groups = None  # (N,) ints: the groups of advantage_norm="group" (set by the user)
+        self.env_groups = None  # (N,) ints: groups of advantage_norm="group", num_std_groups (user-set)
         self.training = True
 
     # --- modes -------------------------------------------------------------------------
