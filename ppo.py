@@ -472,50 +472,58 @@ class PPO:
         s, cfg = self.storage, self.cfg
         if not s.finished:
             raise RuntimeError("call finish_rollout(last_obs) before update()")
-        B = s.T * s.N
+        batch, B = self._flat_batch(), s.T * s.N
         M = B // cfg.num_minibatches  # the B mod num_minibatches leftovers sit out an epoch
-        flat = lambda x: x.reshape(B, *x.shape[2:])  # noqa: E731  (T, N, ...) -> (B, ...)
-        obs, actions, old_lp, old_v = flat(s.obs), flat(s.actions), flat(s.log_prob), flat(s.values)
-        old_mu, old_sigma = flat(s.mean), flat(s.std)
-        adv, ret = flat(s.advantages), flat(s.returns)
         sums = dict.fromkeys(("value", "surrogate", "entropy", "kl", "clip"), 0.0)
-        groups = self._groups()
-        groups = None if groups is None else groups.repeat(s.T)  # (B,): sample t * N + n is env n's
-        num_updates = 0
         for _ in range(cfg.num_epochs):
             order = torch.randperm(B, generator=self.generator, device=self.device)
             for k in range(cfg.num_minibatches):
-                idx = order[k * M:(k + 1) * M]  # (M,)
-                mu, sigma = self.actor_critic.mean_std(obs[idx], None if groups is None else groups[idx])
-                log_prob = gaussian_log_prob(actions[idx], mu, sigma)  # (M,)
-                entropy = gaussian_entropy(sigma).mean()
-                values = self.actor_critic.value(obs[idx])  # (M,)
-                with torch.no_grad():
-                    kl = gaussian_kl(old_mu[idx], old_sigma[idx], mu, sigma).mean().item()
-                    ratio = torch.exp(log_prob - old_lp[idx])
-                    clip_frac = ((ratio - 1.0).abs() > cfg.clip_param).float().mean().item()
-                if cfg.schedule == "adaptive":
-                    self.learning_rate = adaptive_lr(self.learning_rate, kl, cfg.desired_kl,
-                                                     cfg.lr_factor, cfg.lr_min, cfg.lr_max)
-                    for group in self.optimizer.param_groups:
-                        group["lr"] = self.learning_rate
-                adv_mb = normalize_advantages(adv[idx]) if cfg.advantage_norm == "minibatch" else adv[idx]
-                l_surr = surrogate_loss(log_prob, old_lp[idx], adv_mb, cfg.clip_param)
-                l_value = value_loss(values, old_v[idx], ret[idx], cfg.clip_param, cfg.clip_value_loss)
-                # PPO Eq. 9, as a loss: L = -L^CLIP + c_1 L^V - c_2 H[pi]
-                loss = l_surr + cfg.value_coef * l_value - cfg.entropy_coef * entropy
-                self.optimizer.zero_grad()
-                loss.backward()
-                nn.utils.clip_grad_norm_(self.actor_critic.parameters(), cfg.max_grad_norm)
-                self.optimizer.step()
-                sums["value"] += l_value.item()
-                sums["surrogate"] += l_surr.item()
-                sums["entropy"] += entropy.item()
-                sums["kl"] += kl
-                sums["clip"] += clip_frac
-                num_updates += 1
+                for key, value in self._minibatch_step(batch, order[k * M:(k + 1) * M]).items():
+                    sums[key] += value
         s.clear()
-        m = {k: v / num_updates for k, v in sums.items()}
+        return self._summary({k: v / (cfg.num_epochs * cfg.num_minibatches) for k, v in sums.items()})
+
+    def _flat_batch(self) -> dict:
+        """The roll-out as (B, ...) tensors, B = T x N; sample t * N + n is env n's step t."""
+        s = self.storage
+        flat = lambda x: x.reshape(s.T * s.N, *x.shape[2:])  # noqa: E731  (T, N, ...) -> (B, ...)
+        groups = self._groups()
+        return {"obs": flat(s.obs), "actions": flat(s.actions), "old_lp": flat(s.log_prob),
+                "old_v": flat(s.values), "old_mu": flat(s.mean), "old_sigma": flat(s.std),
+                "adv": flat(s.advantages), "ret": flat(s.returns),
+                "groups": None if groups is None else groups.repeat(s.T)}
+
+    def _minibatch_step(self, b: dict, idx: torch.Tensor) -> dict:
+        """One gradient step on the samples idx (M,) of batch b; its float statistics."""
+        cfg = self.cfg
+        mu, sigma = self.actor_critic.mean_std(b["obs"][idx], None if b["groups"] is None else b["groups"][idx])
+        log_prob = gaussian_log_prob(b["actions"][idx], mu, sigma)  # (M,)
+        entropy = gaussian_entropy(sigma).mean()
+        values = self.actor_critic.value(b["obs"][idx])  # (M,)
+        with torch.no_grad():
+            kl = gaussian_kl(b["old_mu"][idx], b["old_sigma"][idx], mu, sigma).mean().item()
+            ratio = torch.exp(log_prob - b["old_lp"][idx])
+            clip_frac = ((ratio - 1.0).abs() > cfg.clip_param).float().mean().item()
+        if cfg.schedule == "adaptive":
+            self.learning_rate = adaptive_lr(self.learning_rate, kl, cfg.desired_kl,
+                                             cfg.lr_factor, cfg.lr_min, cfg.lr_max)
+            for group in self.optimizer.param_groups:
+                group["lr"] = self.learning_rate
+        adv = b["adv"][idx]
+        adv = normalize_advantages(adv) if cfg.advantage_norm == "minibatch" else adv
+        l_surr = surrogate_loss(log_prob, b["old_lp"][idx], adv, cfg.clip_param)
+        l_value = value_loss(values, b["old_v"][idx], b["ret"][idx], cfg.clip_param, cfg.clip_value_loss)
+        # PPO Eq. 9, as a loss: L = -L^CLIP + c_1 L^V - c_2 H[pi]
+        loss = l_surr + cfg.value_coef * l_value - cfg.entropy_coef * entropy
+        self.optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.actor_critic.parameters(), cfg.max_grad_norm)
+        self.optimizer.step()
+        return {"value": l_value.item(), "surrogate": l_surr.item(), "entropy": entropy.item(),
+                "kl": kl, "clip": clip_frac}
+
+    def _summary(self, m: dict) -> dict:
+        """update()'s metrics from the mini-batch means m."""
         std = self.actor_critic.log_std.detach().exp()  # (A,) or (G, A)
         return {
             "losses/value": m["value"],
