@@ -343,7 +343,7 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     # Alg. 1 lines 1-2, 5: initialise the policy pi, the value function V and R (PPO's roll-out storage)
     agent = PPO(env.num_obs, env.num_actions, env.num_envs, cfg.ppo, device)
     if hasattr(env, "robot_tasks"):          # advantage_norm="group", num_std_groups: one group per task
-        agent.env_groups = torch.as_tensor(env.robot_tasks, device=device)
+        agent.env_groups = env.robot_tasks
     # Alg. 1 lines 3-4: n style buffers B^i and n discriminators D^i; none for a data-free style (II-D)
     discs = MultiStyleDiscriminators(names, samplers, env.phi_dim, cfg.disc, device)
     ckpt_path = run_dir / "checkpoint.pt"

@@ -384,7 +384,7 @@ class PPO:
         self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=cfg.learning_rate,
                                           eps=cfg.adam_eps)
         self.storage = RolloutStorage(cfg.num_steps, num_envs, num_obs, num_actions, self.device)
-        self.env_groups = None  # (N,) ints: groups of advantage_norm="group", num_std_groups (user-set)
+        self._env_groups = None
         self.training = True
 
     # --- modes -------------------------------------------------------------------------
@@ -402,14 +402,24 @@ class PPO:
     def _normalize(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor_critic.normalizer(obs.to(self.device, torch.float32))
 
+    @property
+    def env_groups(self):
+        """(N,) ints: each env's group for advantage_norm="group" and num_std_groups (user-set)."""
+        return self._env_groups
+
+    @env_groups.setter
+    def env_groups(self, groups):
+        g, G = torch.as_tensor(groups, device=self.device), self.cfg.num_std_groups
+        if g.shape != (self.num_envs,) or int(g.min()) < 0 or (G > 1 and int(g.max()) >= G):
+            raise RuntimeError(f"PPO.env_groups needs ({self.num_envs},) ints >= 0"
+                               + (f" and < num_std_groups={G}" if G > 1 else ""))
+        self._env_groups = g
+
     def _groups(self):
-        """env_groups (N,) where the stds are per group; refused when they are missing."""
-        if self.cfg.num_std_groups == 1:
-            return None
-        g, G = self.env_groups, self.cfg.num_std_groups
-        if g is None or g.shape != (self.num_envs,) or not 0 <= int(g.min()) <= int(g.max()) < G:
-            raise RuntimeError(f"num_std_groups={G} needs PPO.env_groups: ({self.num_envs},) ints in [0, {G})")
-        return g
+        """env_groups where the stds are per group, else None; refused when they are missing."""
+        if self.cfg.num_std_groups > 1 and self._env_groups is None:
+            raise RuntimeError(f"num_std_groups={self.cfg.num_std_groups} needs PPO.env_groups")
+        return self._env_groups if self.cfg.num_std_groups > 1 else None
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> Act:

@@ -500,11 +500,12 @@ def test_one_action_std_per_group_of_envs():
     ppo = PPO(6, 2, 4, cfg)
     assert ppo.actor_critic.log_std.shape == (2, 2)
     env = PointMass(4, seed=5)
-    with pytest.raises(RuntimeError, match=r"num_std_groups=2 needs PPO.env_groups: \(4,\) ints in \[0, 2\)"):
+    with pytest.raises(RuntimeError, match="num_std_groups=2 needs PPO.env_groups"):
         ppo.act(env.obs())
-    ppo.env_groups = torch.tensor([0, 0, 1, 2])                  # group 2 does not exist
-    with pytest.raises(RuntimeError, match="needs PPO.env_groups"):
-        ppo.act(env.obs())
+    with pytest.raises(RuntimeError, match=r"needs \(4,\) ints >= 0 and < num_std_groups=2"):
+        ppo.env_groups = torch.tensor([0, 0, 1, 2])              # group 2 does not exist
+    with pytest.raises(RuntimeError, match=r"needs \(4,\) ints"):
+        ppo.env_groups = torch.tensor([0, 0, 1])                 # one env short
     ppo.env_groups = torch.tensor([0, 0, 1, 1])
     with torch.no_grad():
         ppo.actor_critic.log_std[1] = math.log(0.1)              # group 1 explores ten times less
