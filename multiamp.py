@@ -490,6 +490,11 @@ class RolloutStats:
                       (f"style/{name}/share", mask.sum(), n)]
         terms += [(f"rew/{term}", value.sum(), n if masks.get(term) is None else masks[term].sum())
                   for term, value in extras.get("rew_terms", {}).items()]
+        # the walk task's (task 0) own tracking: rew/lin_vel and rew/ang_vel also count duck and prefix steps
+        state, task = extras.get("state", {}), extras.get("task")
+        walkers = 0 if task is None else (task == 0).sum()
+        terms += [(f"walk/{key}", state[key].sum(), walkers) for key in ("lin_vel_error", "ang_vel_error")
+                  if key in state]
         terms += [("env/blowups", extras.get("blowups", 0), 1), ("train/done_rate", dones.sum(), n),
                   ("train/time_out_rate", extras["time_outs"].sum(), n)]
         for key, total, count in terms:

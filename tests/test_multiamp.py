@@ -445,3 +445,24 @@ def test_the_loop_hands_the_env_robot_tasks_to_ppo_for_per_task_advantages_and_s
     with open(tmp_path / "metrics.csv") as f:
         row = next(csv.DictReader(f))
     assert float(row["policy/std/group0"]) != float(row["policy/std/group1"])   # learned apart
+
+
+def test_the_walk_tracking_errors_are_averaged_over_the_walk_robots_only():
+    stats = multiamp.RolloutStats(["walk"])
+    zeros = torch.zeros(4)
+    # robots 0 and 2 walk (task 0); the env zeroes the errors of the others
+    state = {"lin_vel_error": torch.tensor([0.2, 0.0, 0.4, 0.0]),
+             "ang_vel_error": torch.tensor([0.5, 0.0, 0.1, 0.0])}
+    extras = {"state": state, "task": torch.tensor([0, 1, 0, 2]), "time_outs": zeros}
+    stats.add(zeros, zeros, torch.zeros(4, dtype=torch.long), zeros, extras)
+    state = {"lin_vel_error": torch.tensor([0.6, 0.0, 0.0, 0.0]),
+             "ang_vel_error": torch.tensor([0.3, 0.0, 0.3, 0.0])}
+    stats.add(zeros, zeros, torch.zeros(4, dtype=torch.long), zeros, {**extras, "state": state})
+    out = stats.summary()
+    # two steps of two walkers: (0.2 + 0.4 + 0.6 + 0) / 4 = 0.3, (0.5 + 0.1 + 0.3 + 0.3) / 4 = 0.3
+    assert out["walk/lin_vel_error"] == pytest.approx(0.3)
+    assert out["walk/ang_vel_error"] == pytest.approx(0.3)
+    # no walk robot at all: no walk metric (not a 0/0)
+    stats = multiamp.RolloutStats(["walk"])
+    stats.add(zeros, zeros, torch.zeros(4, dtype=torch.long), zeros, {**extras, "task": torch.ones(4)})
+    assert "walk/lin_vel_error" not in stats.summary()
