@@ -1073,7 +1073,6 @@ class AowEnv:
         """Tasks, worlds and workers of the robots. -> World arguments (ids, tasks, seed) per world"""
         cfg = self.cfg
         tasks = np.repeat(np.arange(NUM_TASKS), task_counts(cfg.num_envs, cfg.task_weights))  # (N,) blocks
-        self.robot_tasks = tasks                                   # (N,) a robot keeps its task
         # robot i lives in world i % M (every world holds a share of every task), world m in
         # worker m % W. Seeds follow the worlds: the same worlds give the same trajectories.
         num_procs = max(cfg.num_workers, 1)

@@ -288,9 +288,7 @@ def check_settings(cfg: TrainConfig) -> None:
                              ("save_every", cfg.save_every >= 1, ">= 1"),
                              ("standup_rsi", 0 <= cfg.standup_rsi <= 1, "in [0, 1]"),
                              ("ppo.num_minibatches", cfg.ppo.num_minibatches <= cfg.ppo.num_steps * cfg.num_envs,
-                              "at most ppo.num_steps x num_envs samples"),
-                             ("ppo.num_std_groups", cfg.ppo.num_std_groups in (1, len(cfg.task_weights)),
-                              f"1 or one per task ({len(cfg.task_weights)})")):
+                              "at most ppo.num_steps x num_envs samples")):
         if not ok:
             raise ConfigError(f"{key}={setting_default(cfg, key)!r}: must be {allowed}")
     memory_mb = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**20
@@ -342,8 +340,6 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     names = list(env.STYLE_NAMES)
     # Alg. 1 lines 1-2, 5: initialise the policy pi, the value function V and R (PPO's roll-out storage)
     agent = PPO(env.num_obs, env.num_actions, env.num_envs, cfg.ppo, device)
-    if hasattr(env, "robot_tasks"):          # advantage_norm="group", num_std_groups: one group per task
-        agent.env_groups = env.robot_tasks
     # Alg. 1 lines 3-4: n style buffers B^i and n discriminators D^i; none for a data-free style (II-D)
     discs = MultiStyleDiscriminators(names, samplers, env.phi_dim, cfg.disc, device)
     ckpt_path = run_dir / "checkpoint.pt"
@@ -713,7 +709,7 @@ RUN_FILES = ("checkpoint.pt", "checkpoint.pt.tmp", "config.json", "metrics.csv",
              "eval.json", "play.gif", "curves.png", "policy.pt")
 # what shapes the networks, buffers and robots of a run: a resumed run keeps them
 FIXED_ON_RESUME = ("preset", "num_envs", "seed", "clips", "ppo.actor_hidden", "ppo.critic_hidden",
-                   "ppo.normalize_obs", "ppo.num_std_groups", "disc.hidden", "disc.buffer_capacity")
+                   "ppo.normalize_obs", "disc.hidden", "disc.buffer_capacity")
 
 
 def run_folder(args) -> Path:

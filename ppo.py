@@ -88,9 +88,6 @@ class PPOConfig:
     """actor MLP widths (legged_gym, rough terrain)."""
     critic_hidden: tuple = (512, 256, 128)
     """critic MLP widths (legged_gym)."""
-    num_std_groups: int = 1
-    """learned action stds: 1, one for every env (rsl_rl); G > 1, one per group of envs
-    (PPO.env_groups, ints in [0, G)), so one task's exploration does not set another's."""
     normalize_obs: bool = True
     """running mean/std observation normaliser (rsl_rl EmpiricalNormalization; legged_gym
     itself scales observations by hand instead)."""
@@ -110,11 +107,8 @@ class PPOConfig:
     """True: the clipped value loss of rsl_rl (value moves at most clip_param a step from the
     roll-out's V); False: the plain squared error (stable-baselines3's default)."""
     advantage_norm: str = "rollout"
-    """advantages scaled to mean 0, std 1 over the whole roll-out ("rollout", rsl_rl 1.0.2),
-    over each mini-batch ("minibatch", stable-baselines3, CleanRL), or over each group of envs
-    of the roll-out separately ("group": PPO.env_groups, e.g. one group per task, so a task
-    with small returns is not outweighed by one with large, as multi-task PopArt (Hessel et al.
-    2019) scales each task's updates)."""
+    """advantages scaled to mean 0, std 1 over the whole roll-out ("rollout", rsl_rl 1.0.2) or
+    over each mini-batch ("minibatch", stable-baselines3, CleanRL)."""
     adam_eps: float = 1e-8
     """Adam's epsilon (PyTorch's default, rsl_rl; stable-baselines3: 1e-5)."""
     seed: int = 0
@@ -130,14 +124,12 @@ SB3_STYLE = dict(activation="tanh", orthogonal_init=True, clip_value_loss=False,
 def check_ppo_config(cfg: PPOConfig) -> None:
     """Refuse a setting PPO cannot run with: ValueError naming the field, value and range."""
     widths_ok = lambda v: len(v) > 0 and all(isinstance(w, int) and w >= 1 for w in v)  # noqa: E731
-    rules = [(name, lambda v: v >= 1, ">= 1") for name in ("num_steps", "num_epochs", "num_minibatches",
-                                                           "num_std_groups")]
+    rules = [(name, lambda v: v >= 1, ">= 1") for name in ("num_steps", "num_epochs", "num_minibatches")]
     rules += [(name, lambda v: v > 0, "> 0") for name in ("learning_rate", "desired_kl", "lr_factor",
               "lr_min", "lr_max", "clip_param", "max_grad_norm", "init_std")]
     rules += [(name, lambda v: v >= 0, ">= 0") for name in ("value_coef", "entropy_coef", "obs_norm_eps")]
     rules += [("adam_eps", lambda v: v > 0, "> 0"),
-              ("advantage_norm", lambda v: v in ("rollout", "minibatch", "group"),
-               "'rollout', 'minibatch' or 'group'")]
+              ("advantage_norm", lambda v: v in ("rollout", "minibatch"), "'rollout' or 'minibatch'")]
     rules += [("gamma", lambda v: 0 < v <= 1, "in (0, 1]"), ("lam", lambda v: 0 <= v <= 1, "in [0, 1]"),
               ("schedule", lambda v: v in ("adaptive", "fixed"), "'adaptive' or 'fixed'"),
               ("activation", lambda v: v in ACTIVATIONS, f"one of {sorted(ACTIVATIONS)}"),
@@ -188,16 +180,9 @@ def compute_gae(rewards, values, dones, last_values, gamma: float, lam: float):
     return advantages, advantages + values
 
 
-def normalize_advantages(advantages, groups=None):
-    """A_hat = (A - mean(A)) / (std(A) + 1e-8), over all the samples given, or with groups
-    ((N,) ints, advantages (T, N)) over the columns of each group separately."""
-    if groups is None:
-        return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-    out = torch.empty_like(advantages)
-    for g in torch.unique(groups):
-        cols = groups == g
-        out[:, cols] = normalize_advantages(advantages[:, cols])
-    return out
+def normalize_advantages(advantages):
+    """A_hat = (A - mean(A)) / (std(A) + 1e-8), over all the samples given."""
+    return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
 
 
 def surrogate_loss(log_prob, old_log_prob, advantages, clip_param: float):
@@ -310,16 +295,12 @@ class ActorCritic(nn.Module):
         ortho = cfg.orthogonal_init
         self.actor = mlp(num_obs, tuple(cfg.actor_hidden), num_actions, cfg.activation, 0.01 if ortho else None)
         self.critic = mlp(num_obs, tuple(cfg.critic_hidden), 1, cfg.activation, 1.0 if ortho else None)
-        shape = (num_actions,) if cfg.num_std_groups == 1 else (cfg.num_std_groups, num_actions)
-        self.log_std = nn.Parameter(torch.full(shape, math.log(cfg.init_std)))  # (A,) or (G, A)
+        self.log_std = nn.Parameter(torch.full((num_actions,), math.log(cfg.init_std)))  # (A,)
 
-    def mean_std(self, obs_n: torch.Tensor, groups: torch.Tensor = None):
-        """obs_n: (n, O) normalised, groups: (n,) each row's std group (G > 1 only) ->
-        mu (n, A), sigma (n, A)."""
+    def mean_std(self, obs_n: torch.Tensor):
+        """obs_n: (n, O) normalised -> mu (n, A), sigma (n, A)."""
         mu = self.actor(obs_n)
-        if self.log_std.dim() == 1:
-            return mu, self.log_std.exp().expand_as(mu)
-        return mu, self.log_std.exp()[groups]
+        return mu, self.log_std.exp().expand_as(mu)
 
     def value(self, obs_n: torch.Tensor) -> torch.Tensor:
         return self.critic(obs_n).squeeze(-1)  # (n,)
@@ -384,7 +365,6 @@ class PPO:
         self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=cfg.learning_rate,
                                           eps=cfg.adam_eps)
         self.storage = RolloutStorage(cfg.num_steps, num_envs, num_obs, num_actions, self.device)
-        self._env_groups = None
         self.training = True
 
     # --- modes -------------------------------------------------------------------------
@@ -402,25 +382,6 @@ class PPO:
     def _normalize(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor_critic.normalizer(obs.to(self.device, torch.float32))
 
-    @property
-    def env_groups(self):
-        """(N,) ints: each env's group for advantage_norm="group" and num_std_groups (user-set)."""
-        return self._env_groups
-
-    @env_groups.setter
-    def env_groups(self, groups):
-        g, G = torch.as_tensor(groups, device=self.device), self.cfg.num_std_groups
-        if g.shape != (self.num_envs,) or int(g.min()) < 0 or (G > 1 and int(g.max()) >= G):
-            raise RuntimeError(f"PPO.env_groups needs ({self.num_envs},) ints >= 0"
-                               + (f" and < num_std_groups={G}" if G > 1 else ""))
-        self._env_groups = g
-
-    def _groups(self):
-        """env_groups where the stds are per group, else None; refused when they are missing."""
-        if self.cfg.num_std_groups > 1 and self._env_groups is None:
-            raise RuntimeError(f"num_std_groups={self.cfg.num_std_groups} needs PPO.env_groups")
-        return self._env_groups if self.cfg.num_std_groups > 1 else None
-
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> Act:
         """obs: (N, O) raw. Samples a ~ N(mu(s), sigma^2) with PPO's own generator."""
@@ -428,7 +389,7 @@ class PPO:
         if self.training and isinstance(self.actor_critic.normalizer, ObsNormalizer):
             self.actor_critic.normalizer.update(obs)
         obs_n = self._normalize(obs)  # (N, O)
-        mu, sigma = self.actor_critic.mean_std(obs_n, self._groups())  # (N, A) each
+        mu, sigma = self.actor_critic.mean_std(obs_n)  # (N, A) each
         noise = torch.randn(mu.shape, generator=self.generator, device=self.device)
         # a = mu + sigma * xi,  xi ~ N(0, I)
         actions = mu + sigma * noise  # (N, A)
@@ -467,11 +428,7 @@ class PPO:
         last_values = self.actor_critic.value(self._normalize(last_obs))  # (N,)
         adv, s.returns = compute_gae(s.rewards, s.values, s.dones, last_values,
                                      self.cfg.gamma, self.cfg.lam)
-        norm = self.cfg.advantage_norm
-        if norm == "group" and self.env_groups is None:
-            raise RuntimeError("advantage_norm='group' needs PPO.env_groups, one group per env")
-        s.advantages = (normalize_advantages(adv) if norm == "rollout" else
-                        normalize_advantages(adv, self.env_groups) if norm == "group" else adv)
+        s.advantages = normalize_advantages(adv) if self.cfg.advantage_norm == "rollout" else adv
         s.finished = True
 
     # --- update ------------------------------------------------------------------------
@@ -497,16 +454,14 @@ class PPO:
         """The roll-out as (B, ...) tensors, B = T x N; sample t * N + n is env n's step t."""
         s = self.storage
         flat = lambda x: x.reshape(s.T * s.N, *x.shape[2:])  # noqa: E731  (T, N, ...) -> (B, ...)
-        groups = self._groups()
         return {"obs": flat(s.obs), "actions": flat(s.actions), "old_lp": flat(s.log_prob),
                 "old_v": flat(s.values), "old_mu": flat(s.mean), "old_sigma": flat(s.std),
-                "adv": flat(s.advantages), "ret": flat(s.returns),
-                "groups": None if groups is None else groups.repeat(s.T)}
+                "adv": flat(s.advantages), "ret": flat(s.returns)}
 
     def _minibatch_step(self, b: dict, idx: torch.Tensor) -> dict:
         """One gradient step on the samples idx (M,) of batch b; its float statistics."""
         cfg = self.cfg
-        mu, sigma = self.actor_critic.mean_std(b["obs"][idx], None if b["groups"] is None else b["groups"][idx])
+        mu, sigma = self.actor_critic.mean_std(b["obs"][idx])  # (M, A)
         log_prob = gaussian_log_prob(b["actions"][idx], mu, sigma)  # (M,)
         entropy = gaussian_entropy(sigma).mean()
         values = self.actor_critic.value(b["obs"][idx])  # (M,)
@@ -534,15 +489,13 @@ class PPO:
 
     def _summary(self, m: dict) -> dict:
         """update()'s metrics from the mini-batch means m."""
-        std = self.actor_critic.log_std.detach().exp()  # (A,) or (G, A)
         return {
             "losses/value": m["value"],
             "losses/surrogate": m["surrogate"],
             "losses/entropy": m["entropy"],
             "policy/kl": m["kl"],
             "policy/learning_rate": float(self.learning_rate),
-            "policy/std": std.mean().item(),
-            **({f"policy/std/group{g}": row.mean().item() for g, row in enumerate(std)} if std.dim() == 2 else {}),
+            "policy/std": self.actor_critic.log_std.detach().exp().mean().item(),
             "policy/clip_fraction": m["clip"],
         }
 

@@ -196,8 +196,7 @@ def test_set_overrides_nested_fields_and_names_unknown_keys():
 @pytest.mark.parametrize("item, message", [
     ("ppo.learning_rate=abc", "expected a float"), ("iterations=1.5", "expected a int"),
     ("env.table_terminates=1", "expected a bool"), ("ppo.actor_hidden=64", "expected a tuple"),
-    ("iterations=0", ">= 1"), ("device=tpu", "not a torch device"),
-    ("ppo.num_std_groups=2", r"ppo.num_std_groups=2: must be 1 or one per task \(3\)")])
+    ("iterations=0", ">= 1"), ("device=tpu", "not a torch device")])
 def test_a_setting_of_the_wrong_type_or_range_is_refused_before_training(item, message):
     with pytest.raises(multiamp.ConfigError, match=message):
         multiamp.build_config("smoke", sets=[item])
@@ -421,30 +420,6 @@ def test_the_loop_sets_the_env_curricula_before_each_iteration_and_logs_them(tmp
     assert seen == [(0, 0), (1, steps), (2, 2 * steps)]           # before each roll-out
     with open(tmp_path / "metrics.csv") as f:
         assert [float(r["env/limit"]) for r in csv.DictReader(f)] == [10.0, 9.0, 8.0]
-
-
-def test_the_loop_hands_the_env_robot_tasks_to_ppo_for_per_task_advantages_and_stds(tmp_path, monkeypatch):
-    torch.set_num_threads(1)
-    seen = []
-
-    class WithTasks(PointMassEnv):                 # robots 0-2 one task, 3-7 another
-        robot_tasks = [0, 0, 0, 1, 1, 1, 1, 1]
-
-    original = multiamp.PPO.finish_rollout
-    monkeypatch.setattr(multiamp.PPO, "finish_rollout", lambda self, obs: (
-        original(self, obs), seen.append(self.storage.advantages.clone()))[0])
-    cfg = small_config(iterations=1)
-    cfg.ppo.advantage_norm, cfg.ppo.num_std_groups = "group", 2
-    agent, _, _ = multiamp.learn(WithTasks(8, episode_steps=100), [motion_sampler(0), None], cfg,
-                                 tmp_path, progress=False)
-    assert agent.env_groups.tolist() == WithTasks.robot_tasks
-    for cols in ([0, 1, 2], [3, 4, 5, 6, 7]):      # each task's advantages: mean 0, std 1
-        assert abs(seen[0][:, cols].mean().item()) < 1e-5
-        assert seen[0][:, cols].std().item() == pytest.approx(1.0, abs=1e-4)
-    assert agent.actor_critic.log_std.shape == (2, 2)                  # (tasks, actions)
-    with open(tmp_path / "metrics.csv") as f:
-        row = next(csv.DictReader(f))
-    assert float(row["policy/std/group0"]) != float(row["policy/std/group1"])   # learned apart
 
 
 def test_the_walk_tracking_errors_are_averaged_over_the_walk_robots_only():

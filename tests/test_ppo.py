@@ -248,31 +248,6 @@ def test_advantage_normalisation_per_roll_out_or_per_mini_batch():
         check_ppo_config(small_cfg(advantage_norm="batch"))
 
 
-def test_advantage_normalisation_per_group_of_envs():
-    # columns (envs) 0, 2 in group 0, column 1 in group 1; T = 2 steps:
-    # group 0 holds 1, 3, 5, 7: mean 4, unbiased std sqrt((9 + 1 + 1 + 9) / 3) = sqrt(20/3) = 2.582
-    # group 1 holds 100, 300: mean 200, std sqrt((1e4 + 1e4) / 1) = 141.42 -> -0.7071, +0.7071
-    adv = torch.tensor([[1.0, 100.0, 3.0], [5.0, 300.0, 7.0]])
-    out = normalize_advantages(adv, torch.tensor([0, 1, 0]))
-    s0 = math.sqrt(20 / 3)
-    torch.testing.assert_close(out, torch.tensor([[-3 / s0, -0.70711, -1 / s0], [1 / s0, 0.70711, 3 / s0]]),
-                               atol=1e-4, rtol=0)
-    # over the whole roll-out group 1's large values would squash group 0 to about -0.6 .. -0.5
-    assert normalize_advantages(adv)[:, [0, 2]].abs().max() < 0.62
-    # one group for all = the roll-out's scaling
-    torch.testing.assert_close(normalize_advantages(adv, torch.zeros(3, dtype=torch.long)), normalize_advantages(adv))
-    env = PointMass(4, seed=5)
-    ppo = PPO(6, 2, 4, small_cfg(num_steps=4, advantage_norm="group"))
-    obs, _ = fill_rollout(ppo, env, env.obs())
-    with pytest.raises(RuntimeError, match="needs PPO.env_groups"):
-        ppo.finish_rollout(obs)
-    ppo.env_groups = torch.tensor([0, 0, 1, 1])
-    ppo.finish_rollout(obs)
-    for cols in ([0, 1], [2, 3]):                                  # each group: mean 0, std 1
-        assert abs(ppo.storage.advantages[:, cols].mean().item()) < 1e-6
-        assert ppo.storage.advantages[:, cols].std().item() == pytest.approx(1.0, abs=1e-5)
-
-
 def test_adam_eps_reaches_the_optimiser():
     assert PPO(6, 2, 4, small_cfg()).optimizer.param_groups[0]["eps"] == 1e-8      # PyTorch's, rsl_rl
     assert PPO(6, 2, 4, small_cfg(adam_eps=1e-5)).optimizer.param_groups[0]["eps"] == 1e-5
@@ -494,33 +469,3 @@ def test_sb3_style_names_real_fields_each_changed_from_its_default():
     assert all(defaults[k] != v for k, v in ppo.SB3_STYLE.items()), ppo.SB3_STYLE
     ppo.check_ppo_config(PPOConfig(**ppo.SB3_STYLE))                 # a runnable configuration
 
-
-def test_one_action_std_per_group_of_envs():
-    cfg = small_cfg(num_steps=4, num_std_groups=2, init_std=0.5)
-    ppo = PPO(6, 2, 4, cfg)
-    assert ppo.actor_critic.log_std.shape == (2, 2)
-    env = PointMass(4, seed=5)
-    with pytest.raises(RuntimeError, match="num_std_groups=2 needs PPO.env_groups"):
-        ppo.act(env.obs())
-    with pytest.raises(RuntimeError, match=r"needs \(4,\) ints >= 0 and < num_std_groups=2"):
-        ppo.env_groups = torch.tensor([0, 0, 1, 2])              # group 2 does not exist
-    with pytest.raises(RuntimeError, match=r"needs \(4,\) ints"):
-        ppo.env_groups = torch.tensor([0, 0, 1])                 # one env short
-    ppo.env_groups = torch.tensor([0, 0, 1, 1])
-    with torch.no_grad():
-        ppo.actor_critic.log_std[1] = math.log(0.1)              # group 1 explores ten times less
-    act = ppo.act(env.obs())
-    torch.testing.assert_close(act.std, torch.tensor([[0.5, 0.5], [0.5, 0.5], [0.1, 0.1], [0.1, 0.1]]))
-    # a loss on group 0's rows alone moves group 0's std alone: d/dlog_sigma of log N is
-    # (a - mu)^2 / sigma^2 - 1 on group 0's log_std and exactly 0 on group 1's
-    mu, sigma = ppo.actor_critic.mean_std(ppo._normalize(env.obs()), ppo.env_groups)
-    gaussian_log_prob(act.actions, mu, sigma)[:2].sum().backward()
-    grad = ppo.actor_critic.log_std.grad
-    assert torch.all(grad[1] == 0) and torch.all(grad[0] != 0)
-    ppo.actor_critic.zero_grad()
-    obs, m = rollout_and_update(ppo, env, env.obs())[:2]
-    assert m["policy/std/group1"] < 0.11 < 0.45 < m["policy/std/group0"]      # each kept its own
-    assert m["policy/std"] == pytest.approx((m["policy/std/group0"] + m["policy/std/group1"]) / 2)
-    assert not ppo.act_inference(obs).requires_grad                          # the mean: no std used
-    with pytest.raises(ValueError, match="num_std_groups=0"):
-        check_ppo_config(small_cfg(num_std_groups=0))
