@@ -40,7 +40,8 @@ import torch
 import env_aow
 import motion_data as md
 from env_aow import PHASE_SIT, PHASE_STOOD
-from ppo import PPO, PPOConfig, export_actor
+from ppo import PPO, export_actor
+from ppo import config_from_dict as ppo_config_from_dict
 
 ROOT = Path(__file__).resolve().parent
 
@@ -66,7 +67,10 @@ def load_run(path: Path, keys=("iteration", "ppo", "config")):
 
 def agent_from(state: dict, config: dict):
     """The checkpoint's PPO agent (policy, value, observation normaliser) in evaluation mode."""
-    ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["ppo"].items()})
+    try:
+        ppo = ppo_config_from_dict(config["ppo"])
+    except ValueError as err:
+        raise EvalError(f"checkpoint settings: {err}") from None
     agent = PPO(env_aow.NUM_OBS, env_aow.NUM_ACTIONS, 1, ppo)
     agent.load_state_dict(state["ppo"])
     agent.eval_mode()

@@ -50,6 +50,7 @@ import torch
 from discriminator import DiscConfig, MultiStyleDiscriminators, check_disc_config
 from motion_data import STYLE_CLIPS
 from ppo import PPO, PPOConfig, check_ppo_config
+from ppo import config_from_dict as ppo_config_from_dict
 
 ROOT = Path(__file__).resolve().parent
 
@@ -620,7 +621,11 @@ def load_checkpoint(path: Path, agent, discs, samplers=()) -> int:
 
 def config_from_dict(d: dict) -> TrainConfig:
     tup = lambda sub: {k: tuple(v) if isinstance(v, list) else v for k, v in sub.items()}  # noqa: E731
-    return TrainConfig(**{**tup(d), "ppo": PPOConfig(**tup(d["ppo"])), "disc": DiscConfig(**tup(d["disc"]))})
+    try:
+        ppo = ppo_config_from_dict(d["ppo"])
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    return TrainConfig(**{**tup(d), "ppo": ppo, "disc": DiscConfig(**tup(d["disc"]))})
 
 
 # ========== The wheeled ANYmal: environment, motion data M^i, checks before any training

@@ -121,6 +121,21 @@ SB3_STYLE = dict(activation="tanh", orthogonal_init=True, clip_value_loss=False,
                  adam_eps=1e-5, obs_norm_eps=1e-8, obs_clip=10.0)
 
 
+# settings an earlier version saved in its checkpoints, at the value this one always runs
+RETIRED = {"num_std_groups": 1}
+
+
+def config_from_dict(saved: dict) -> PPOConfig:
+    """PPOConfig of a saved asdict() (lists back to tuples). A retired setting at the value
+    this version runs is dropped; at any other value, ValueError naming it."""
+    for name, value in saved.items():
+        if name in RETIRED and value != RETIRED[name]:
+            raise ValueError(f"ppo.{name}={value!r}: this version has no such setting (it runs "
+                             f"{RETIRED[name]!r}); load it with the version that trained it")
+    return PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()
+                        if k not in RETIRED})
+
+
 def check_ppo_config(cfg: PPOConfig) -> None:
     """Refuse a setting PPO cannot run with: ValueError naming the field, value and range."""
     widths_ok = lambda v: len(v) > 0 and all(isinstance(w, int) and w >= 1 for w in v)  # noqa: E731

@@ -469,3 +469,17 @@ def test_sb3_style_names_real_fields_each_changed_from_its_default():
     assert all(defaults[k] != v for k, v in ppo.SB3_STYLE.items()), ppo.SB3_STYLE
     ppo.check_ppo_config(PPOConfig(**ppo.SB3_STYLE))                 # a runnable configuration
 
+
+
+def test_a_saved_config_with_a_retired_setting_loads_only_at_the_value_now_run():
+    from dataclasses import asdict
+    import ppo
+    saved = asdict(small_cfg())
+    saved["actor_hidden"] = list(saved["actor_hidden"])            # as JSON gives it back
+    assert ppo.config_from_dict(saved) == small_cfg()
+    # checkpoints of the version with per-group stds hold num_std_groups; 1 is what runs now
+    assert ppo.config_from_dict({**saved, "num_std_groups": 1}) == small_cfg()
+    with pytest.raises(ValueError, match=r"ppo.num_std_groups=3: this version has no such setting"):
+        ppo.config_from_dict({**saved, "num_std_groups": 3})
+    with pytest.raises(TypeError, match="no_such_field"):          # an unknown name is not retired
+        ppo.config_from_dict({**saved, "no_such_field": 1})
