@@ -473,6 +473,36 @@ def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path 
     return table["robustness"]
 
 
+# how a walk command is carried out: the base's speed and yaw rate, the hip ab/adduction
+# (the teacher steers with it) and the wheel speeds (a turn on wheels needs them to differ)
+GAIT_COLUMNS = ("base vx", "base wz", *(f"{leg}_HAA q" for leg in md.LEGS),
+                *(f"{leg}_WHEEL qd" for leg in md.LEGS))
+
+
+def walk_gait(path: Path, commands, robots: int = 4, seed: int = 12345, settle_s: float = 2.0) -> dict:
+    """The walk under each fixed (vx, yaw) command by the mean action: GAIT_COLUMNS averaged
+    over the robot-steps after settle_s of the robots still up, and the robots that fell."""
+    act, config, _ = load_policy(path)
+    names = phi_names()
+    rows = {}
+    for vx, yaw in commands:
+        s, alive, fell, dt = skill_episodes(act, config, "walk", robots, seed, cmd_vx=(vx, vx), cmd_yaw=(yaw, yaw))
+        start = int(settle_s / dt)
+        phi = s["phi"][start:][alive[start:]]                                # (steps up, 2 P)
+        rows[(vx, yaw)] = {"fell": int(fell.sum()),
+                           **{c: float(np.mean(phi[:, names.index(c)])) if len(phi) else math.nan
+                              for c in GAIT_COLUMNS}}
+    return rows
+
+
+def format_gait(rows: dict, robots: int) -> str:
+    lines = [f"walk by the mean action, {robots} robots per command (means after the first 2 s; "
+             f"q in rad, qd in rad/s)", "  vx    yaw  fell " + " ".join(f"{c:>11s}" for c in GAIT_COLUMNS)]
+    lines += [f"  {vx:+.1f}  {yaw:+.1f}  {row['fell']:4d} " + " ".join(f"{row[c]:11.2f}" for c in GAIT_COLUMNS)
+              for (vx, yaw), row in rows.items()]
+    return "\n".join(lines)
+
+
 def format_robustness(rows: dict) -> str:
     columns = list(next(v for v in rows.values() if isinstance(v, dict)))
     lines = [f"robustness ({rows['robots']} robots per skill and condition): success rates, the walk's error",
@@ -736,6 +766,15 @@ def policy_of(run_dir: Path, checkpoint) -> Path:
     return run_dir / "checkpoint.pt"
 
 
+def parse_command(text: str) -> tuple:
+    """"VX,YAW" -> (vx, yaw) floats; EvalError naming the text otherwise."""
+    try:
+        vx, yaw = (float(v) for v in text.split(","))
+    except ValueError:
+        raise EvalError(f"--cmd {text!r}: expected VX,YAW in m/s and rad/s, e.g. 0.8,0.4") from None
+    return vx, yaw
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="evaluate.py", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -749,6 +788,11 @@ def main(argv=None) -> int:
                        "model, friction and payload changes, the walk on terrain levels -> eval.json's "
                        "robustness table")
     r.add_argument("--robots", type=int, default=16, help="robots per skill and condition")
+    w = sub.add_parser("walk", help="the walk under fixed commands: speed, yaw rate, hip ab/adduction and "
+                       "wheel speeds per command (how it turns)")
+    w.add_argument("--robots", type=int, default=4, help="robots per command")
+    w.add_argument("--cmd", action="append", default=None, metavar="VX,YAW",
+                   help="a command in m/s and rad/s, repeatable (default: 0.8,0 0.8,0.8 0.8,-0.8 0,0.8)")
     p = sub.add_parser("play", help="scripted selector changes -> play.gif, curves.png, policy.pt")
     p.add_argument("--gui", action="store_true", help="drive one robot live in PyBullet's window instead "
                    "(keys 1-4: walk, duck, stand up, sit down; arrows: the command)")
@@ -756,7 +800,7 @@ def main(argv=None) -> int:
     x = sub.add_parser("export", help="policy.pt (TorchScript), policy.onnx and policy.json (the contract) "
                        "of a checkpoint, for deployment")
     x.add_argument("--out", required=True, help="folder to write into (created)")
-    for command in (e, r, p, x):
+    for command in (e, r, w, p, x):
         command.add_argument("--run-name", default="paper")
         command.add_argument("--checkpoint", default=None, help="a checkpoint.pt or a shipped policy.pt "
                              "(default: runs/<run-name>/checkpoint.pt; for paper without one, "
@@ -774,6 +818,9 @@ def main(argv=None) -> int:
         elif args.command == "robustness":
             out = None if path.name == "checkpoint.pt" else run_dir
             print(format_robustness(robustness(path, episodes=args.robots, out_dir=out)))
+        elif args.command == "walk":
+            commands = [parse_command(c) for c in args.cmd or ("0.8,0", "0.8,0.8", "0.8,-0.8", "0,0.8")]
+            print(format_gait(walk_gait(path, commands, robots=args.robots), args.robots))
         elif args.command == "export":
             if path.name != "checkpoint.pt":
                 raise EvalError(f"export: {path} is not a checkpoint.pt (a shipped policy is exported already)")

@@ -112,6 +112,21 @@ def test_paper_without_a_checkpoint_falls_back_to_the_shipped_policy(tmp_path, m
     assert evaluate.policy_of(tmp_path / "runs" / "mine", None) == tmp_path / "runs" / "mine" / "checkpoint.pt"
 
 
+def test_walk_gait_reports_each_command_of_the_shipped_policy_and_refuses_a_bad_one(capsys):
+    shipped = ROOT / "policies" / "paper" / "policy.pt"
+    rows = evaluate.walk_gait(shipped, [(0.8, 0.0)], robots=1)
+    row = rows[(0.8, 0.0)]
+    assert set(row) == {"fell", *evaluate.GAIT_COLUMNS} and row["fell"] in (0, 1)
+    assert row["base vx"] > 0.3                        # the shipped policy drives forward on +0.8
+    assert abs(row["base wz"]) < 0.3                   # ... and does not spin on a 0 yaw command
+    # a rolling wheel turns at several rad/s; a standing one at about 0
+    assert all(row[f"{leg}_WHEEL qd"] > 2.0 for leg in ("LF", "RF", "LH", "RH"))
+    text = evaluate.format_gait(rows, 1)
+    assert "+0.8  +0.0" in text and "LF_HAA q" in text
+    assert evaluate.main(["walk", "--checkpoint", str(shipped), "--cmd", "fast"]) == 2
+    assert "--cmd 'fast': expected VX,YAW" in capsys.readouterr().err
+
+
 def test_the_shipped_policy_is_the_paper_preset_of_this_code():
     """policies/paper was trained by `make train` with today's `paper` settings: a change to
     the preset must ship a freshly trained policy with it."""
