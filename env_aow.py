@@ -154,8 +154,8 @@ class EnvConfig:
     actuator_model: bool = False            # Sec. III-C stand-in: lag + latency on leg torque
     actuator_tau_s: float = 0.01            # first-order torque lag time constant (chosen)
     actuator_latency_steps: int = 1         # physics steps of command delay (chosen)
-    leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps leg joint speeds here (rad/s);
-                                            # 0: its default cap, 100 rad/s
+    leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps joint speeds here (rad/s), the
+                                            # wheels' too (one limit per body); 0: its default, 100 rad/s
     joint_vel_termination: bool = True      # paper Sec. III-C
     hop_limit_m: float = 0.0                # > 0: a stand-up with both hind wheels this far off the
                                             # ground before the sit command fails (a hop, not a roll)
@@ -438,7 +438,10 @@ class World:
         for link in range(-1, 16):
             p.changeDynamics(body, link, linearDamping=0, angularDamping=0)   # Bullet default 0.04
             p.setCollisionFilterGroupMask(body, link, GROUP_ROBOTS, touches)
-        if self.cfg.leg_speed_cap > 0:    # a drive at its speed limit: no faster, whatever the torque
+        # a drive at its speed limit: no faster, whatever the torque. Set on the leg joints, but
+        # Bullet keeps ONE such limit per body (btMultiBody's max coordinate velocity): the
+        # wheels are held at it too
+        if self.cfg.leg_speed_cap > 0:
             for joint in LEG_JOINTS.tolist():
                 p.changeDynamics(body, joint, maxJointVelocity=self.cfg.leg_speed_cap)
         # TORQUE_CONTROL needs Bullet's default velocity motors switched off first
