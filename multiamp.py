@@ -805,7 +805,11 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)          # the cores belong to the simulation workers
     try:
         if args.command == "show":
-            print(show(*build_config(args.preset, sets=args.set or ())))
+            text = show(*build_config(args.preset, sets=args.set or ()))
+            try:
+                print(text)
+            except BrokenPipeError:       # `show | head` closed the pipe: quiet, as cat is
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             return 0
         return train_command(args)
     except ConfigError as err:

@@ -240,6 +240,19 @@ def test_train_help_shows_the_values_paper_runs():
     assert "`paper`: 1400" in " ".join(out.getvalue().split())
 
 
+def test_show_into_a_pipe_closed_early_ends_quietly():
+    # `show | head -3`: the reader closes after one line; no traceback, exit status 0
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.Popen([sys.executable, str(root / "multiamp.py"), "show"], cwd=root,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
+    assert proc.stdout.read(10)
+    proc.stdout.close()
+    assert proc.wait(timeout=60) == 0
+    assert "Traceback" not in proc.stderr.read().decode()
+
+
 # ---- the program itself, on the wheeled ANYmal: smoke preset, resume, eval, play ----
 def run_cli(*args, timeout=240, program="multiamp.py"):
     import subprocess
