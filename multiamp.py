@@ -116,7 +116,8 @@ PRESETS = {
     }},
     "paper": {"base": "all", "about": "`make train`: `all` for 1400 iterations, no entropy bonus",
               "set": {"iterations": (1400, "D14: at 1000 the stand-up was still being learned"),
-                      "ppo.entropy_coef": (0.0, "D24: without it the mean action tracks the speed and stays up")}},
+                      "ppo.entropy_coef": (0.0, "D24: without it the mean action tracks the speed and stays up"),
+                      "standup_rsi": (0.0, "D13: the stand-up data-free as in the paper; gentler sit-down without it")}},
     # Sec. III-C's robustness measures on top of `paper`: `paper` once it meets the skill
     # targets with them
     "robust": {"base": "paper", "about": "`paper` with Sec. III-C: pushes, timed pushes, drive model, "
