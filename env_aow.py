@@ -62,6 +62,7 @@ P = 50 phi columns, C = 57 motion-frame columns.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import functools
 import math
@@ -72,6 +73,7 @@ import sys
 import threading
 import time
 import traceback
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -1051,6 +1053,13 @@ def _worker(conn, cfg, specs, who, inherited, parent_pid, death_signal):
         return
 
 
+def _stop_at_exit(env_ref):
+    """Interpreter exit: the workers of an env not closed (an exception, a forgotten close())."""
+    env = env_ref()
+    if env is not None:
+        env._stop_workers()
+
+
 # ======================= The batched environment: torch at the interface, worlds behind it
 class AowEnv:
     """num_envs wheeled ANYmals in worlds of <= robots_per_world, over num_workers processes."""
@@ -1103,6 +1112,10 @@ class AowEnv:
             self.procs[-1].start()
             child.close()                        # the worker's end lives there alone: its death reads as EOF
             self.conns.append(parent)
+        # a script ending without close() would hang at exit: multiprocessing's own exit hook
+        # SIGTERMs daemonic children (ours ignore it) and joins them; this hook, registered
+        # after that one, runs first (atexit is last-in first-out) and kills them
+        atexit.register(_stop_at_exit, weakref.ref(self))
         for k, robots in enumerate(self.robots_of_worker):
             self._answer(k, "the build", self.cfg.worker_timeout_s * (1 + len(robots) / 256))
 

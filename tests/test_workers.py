@@ -154,6 +154,37 @@ def test_a_stopped_worker_is_named_after_worker_timeout_s():
         clean_up(pids)
 
 
+# a script that never closes its env: it ends normally, or by an uncaught exception
+UNCLOSED = """
+import sys
+sys.path.insert(0, {root!r})
+from env_aow import AowEnv, EnvConfig
+env = AowEnv(EnvConfig(num_envs=4, num_workers=2))
+env.reset()
+print(*env.worker_pids(), flush=True)
+if {fail}:
+    raise RuntimeError("a bug in the user's script")
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fail", [False, True], ids=["normal-end", "uncaught-exception"])
+def test_a_script_that_never_closes_its_env_still_exits(fail):
+    # without the exit hook: multiprocessing SIGTERMs the workers, which ignore it, and waits forever
+    proc = subprocess.Popen([sys.executable, "-c", UNCLOSED.format(root=str(ROOT), fail=fail)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    pids = []
+    try:
+        pids = [int(pid) for pid in proc.stdout.readline().split()]
+        assert proc.wait(30) == (1 if fail else 0)
+        assert ("a bug in the user's script" in proc.stderr.read()) == fail
+        assert wait_gone(pids, 2.0)
+    finally:
+        proc.kill()
+        proc.wait()
+        clean_up(pids)
+
+
 @pytest.mark.slow
 def test_close_ends_a_stopped_worker():
     env = make(worker_timeout_s=2)
