@@ -588,6 +588,29 @@ def test_skid_steering_turns_the_robot_with_its_legs_held():
     env.close()
 
 
+@pytest.mark.slow
+def test_wheels_at_10_rad_s_roll_the_base_at_omega_r_once_the_start_up_sway_dies():
+    # all four wheels at 10 rad/s (action 1 x wheel_vel_scale 10), legs held at q0: a sphere of
+    # r = 0.1 m rolling without slip carries the base at 10 x 0.1 = 1.0 m/s. The start excites
+    # a slow pitch sway of the legs (PD kd 2; measured ~0.4 Hz, LF HFE swinging 0.8 rad
+    # peak-to-peak in the first 2 s, 0.01 rad by 12-14 s), inside which the base runs up to 20 %
+    # ahead of or behind the wheels: only a window after it has died measures omega r.
+    env = make(n=1, weights=(1, 0, 0), reset_joint_noise=0.0, reset_vel_noise=0.0, episode_s=20.0)
+    env.reset()
+    (w,) = env.worlds
+    a = zeros(env)
+    a[:, env_aow.WHEEL_JOINTS] = 1.0
+    xy, hfe = [], []
+    for _ in range(700):                                         # 14 s at 50 Hz
+        env.step(a)
+        xy.append(w.pos[0, :2].copy())
+        hfe.append(w.q[0, 1])
+    speed = np.linalg.norm(xy[-1] - xy[-101]) / (100 * env.dt)   # the last 2 s
+    assert speed == pytest.approx(1.0, abs=0.02)
+    assert np.ptp(hfe[:100]) > 10 * np.ptp(hfe[-100:])            # the sway was there, and died
+    env.close()
+
+
 def test_opposite_wheel_speeds_bend_the_held_legs_instead_of_turning_the_robot():
     # why a slow turn on the wheels is hard here (the skid above takes 20 rad/s for ~0.45 rad/s):
     # left pair -3 rad/s, right pair +3 (0.3 m/s at the rim), the legs at the default targets
