@@ -495,8 +495,8 @@ def walk_gait(path: Path, commands, robots: int = 4, seed: int = 12345, settle_s
     return rows
 
 
-def format_gait(rows: dict, robots: int) -> str:
-    lines = [f"walk by the mean action, {robots} robots per command (means after the first 2 s; "
+def format_gait(rows: dict, robots: int, settle_s: float = 2.0) -> str:
+    lines = [f"walk by the mean action, {robots} robots per command (means after the first {settle_s:g} s; "
              f"q in rad, qd in rad/s)", "  vx    yaw  fell " + " ".join(f"{c:>11s}" for c in GAIT_COLUMNS)]
     lines += [f"  {vx:+.1f}  {yaw:+.1f}  {row['fell']:4d} " + " ".join(f"{row[c]:11.2f}" for c in GAIT_COLUMNS)
               for (vx, yaw), row in rows.items()]

@@ -122,7 +122,8 @@ def test_walk_gait_reports_each_command_of_the_shipped_policy_and_refuses_a_bad_
     # a rolling wheel turns at several rad/s; a standing one at about 0
     assert all(row[f"{leg}_WHEEL qd"] > 2.0 for leg in ("LF", "RF", "LH", "RH"))
     text = evaluate.format_gait(rows, 1)
-    assert "+0.8  +0.0" in text and "LF_HAA q" in text
+    assert "+0.8  +0.0" in text and "LF_HAA q" in text and "after the first 2 s" in text
+    assert "after the first 0.5 s" in evaluate.format_gait(rows, 1, settle_s=0.5)
     assert evaluate.main(["walk", "--checkpoint", str(shipped), "--cmd", "fast"]) == 2
     assert "--cmd 'fast': expected VX,YAW" in capsys.readouterr().err
 
