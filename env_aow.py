@@ -1053,10 +1053,12 @@ def _worker(conn, cfg, specs, who, inherited, parent_pid, death_signal):
         return
 
 
-def _stop_at_exit(env_ref):
-    """Interpreter exit: the workers of an env not closed (an exception, a forgotten close())."""
-    env = env_ref()
-    if env is not None:
+_ENVS_WITH_WORKERS = weakref.WeakSet()          # what _stop_at_exit stops; a closed env leaves it
+
+
+def _stop_at_exit():
+    """Interpreter exit: the workers of every env not closed (an exception, a forgotten close())."""
+    for env in list(_ENVS_WITH_WORKERS):
         env._stop_workers()
 
 
@@ -1114,8 +1116,10 @@ class AowEnv:
             self.conns.append(parent)
         # a script ending without close() would hang at exit: multiprocessing's own exit hook
         # SIGTERMs daemonic children (ours ignore it) and joins them; this hook, registered
-        # after that one, runs first (atexit is last-in first-out) and kills them
-        atexit.register(_stop_at_exit, weakref.ref(self))
+        # after that one, runs first (atexit is last-in first-out) and kills them; one hook for all envs
+        atexit.unregister(_stop_at_exit)
+        atexit.register(_stop_at_exit)
+        _ENVS_WITH_WORKERS.add(self)
         for k, robots in enumerate(self.robots_of_worker):
             self._answer(k, "the build", self.cfg.worker_timeout_s * (1 + len(robots) / 256))
 
@@ -1167,6 +1171,7 @@ class AowEnv:
         for conn in self.conns:
             conn.close()
         self.procs, self.conns = [], []
+        _ENVS_WITH_WORKERS.discard(self)
 
     def _call(self, name, per_world_args=None, concat=False):
         """World.name(*args) in every world, the workers in parallel; results in world order, or

@@ -155,13 +155,18 @@ def test_a_stopped_worker_is_named_after_worker_timeout_s():
 
 
 # a script that never closes its env: it ends normally, or by an uncaught exception
+# (one closed env first, then two left open: one exit hook stops both, and hooks do not pile up)
 UNCLOSED = """
 import sys
 sys.path.insert(0, {root!r})
+import env_aow
 from env_aow import AowEnv, EnvConfig
-env = AowEnv(EnvConfig(num_envs=4, num_workers=2))
-env.reset()
-print(*env.worker_pids(), flush=True)
+hook = env_aow._stop_at_exit
+env_aow._stop_at_exit = lambda: (print("exit hook", flush=True), hook())   # counts its calls
+AowEnv(EnvConfig(num_envs=4, num_workers=2)).close()
+envs = [AowEnv(EnvConfig(num_envs=4, num_workers=2)) for _ in range(2)]
+envs[1].reset()
+print(*envs[0].worker_pids(), *envs[1].worker_pids(), flush=True)
 if {fail}:
     raise RuntimeError("a bug in the user's script")
 """
@@ -177,6 +182,7 @@ def test_a_script_that_never_closes_its_env_still_exits(fail):
     try:
         pids = [int(pid) for pid in proc.stdout.readline().split()]
         assert proc.wait(30) == (1 if fail else 0)
+        assert len(pids) == 4 and proc.stdout.read() == "exit hook\n"     # one hook for three envs
         assert ("a bug in the user's script" in proc.stderr.read()) == fail
         assert wait_gone(pids, 2.0)
     finally:
