@@ -554,6 +554,55 @@ def plot_curves(run_dir: Path) -> Path:
     return out
 
 
+DISC_CURVES = ("d_data", "d_policy", "accuracy", "noise")   # a row of compare_disc's figure per style
+
+
+def read_metrics(run_dir: Path) -> list:
+    path = run_dir / "metrics.csv"
+    if not path.is_file():
+        raise EvalError(f"compare: {path} not found")
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def curve_points(rows: list, key: str) -> np.ndarray:
+    """(iteration, value) of every metrics.csv row that logged key. -> (n, 2)"""
+    return np.array([(float(r["iteration"]), float(r[key])) for r in rows if r.get(key)]).reshape(-1, 2)
+
+
+def compare_disc(run_dirs: list, out: Path, window: int = 20) -> Path:
+    """disc/<style>/<curve> of several runs overlaid (a mean over `window` iterations), one
+    row per style with data, one column per curve: fixed against adaptive balance at a glance."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    runs = {run_dir.name: read_metrics(run_dir) for run_dir in run_dirs}
+    configs = {run_dir.name: run_dir / "config.json" for run_dir in run_dirs}
+    noises = {name: json.loads(path.read_text())["disc"]["input_noise"] if path.is_file() else None
+              for name, path in configs.items()}
+    styles = [s for s in env_aow.AowEnv.STYLE_NAMES if any(len(curve_points(rows, f"disc/{s}/d_data"))
+                                                           for rows in runs.values())]
+    fig, axes = plt.subplots(len(styles), len(DISC_CURVES), figsize=(4 * len(DISC_CURVES), 2.6 * len(styles)),
+                             squeeze=False)
+    for row, style in zip(axes, styles):
+        for ax, curve in zip(row, DISC_CURVES):
+            for k, (name, rows) in enumerate(runs.items()):
+                pts = curve_points(rows, f"disc/{style}/{curve}")
+                if len(pts) >= window:
+                    smooth = np.convolve(pts[:, 1], np.ones(window) / window, mode="valid")
+                    ax.plot(pts[window - 1:, 0], smooth, color=f"C{k}", label=name)
+                elif curve == "noise" and noises[name] is not None:       # a fixed schedule logs none
+                    ax.axhline(noises[name], color=f"C{k}", label=name)
+            ax.set_title(f"disc/{style}/{curve}", fontsize=9)
+            ax.set_xlabel("iteration")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=80)
+    plt.close(fig)
+    return out
+
+
 def play(path: Path, run_dir: Path) -> str:
     """Robot 0 walks, then ducks under its table; robot 1 walks, stands up, drives on two
     wheels and sits down: every selector change of the paper's showcase, as play.gif."""
@@ -800,6 +849,9 @@ def main(argv=None) -> int:
     x = sub.add_parser("export", help="policy.pt (TorchScript), policy.onnx and policy.json (the contract) "
                        "of a checkpoint, for deployment")
     x.add_argument("--out", required=True, help="folder to write into (created)")
+    c = sub.add_parser("compare", help="the discriminators' curves (disc/*) of several runs overlaid -> a png")
+    c.add_argument("run_dirs", nargs="+", type=Path, help="run folders holding metrics.csv")
+    c.add_argument("--out", type=Path, required=True, help="the png to write")
     for command in (e, r, w, p, x):
         command.add_argument("--run-name", default="paper")
         command.add_argument("--checkpoint", default=None, help="a checkpoint.pt or a shipped policy.pt "
@@ -809,6 +861,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)          # the cores belong to the simulation workers
     try:
+        if args.command == "compare":
+            print(f"wrote {compare_disc(args.run_dirs, args.out)}")
+            return 0
         run_dir = Path(args.runs_dir) / args.run_name
         path = policy_of(run_dir, args.checkpoint)
         if args.command == "eval":

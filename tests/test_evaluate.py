@@ -3,6 +3,7 @@
 The end-to-end use (eval and play of a trained smoke run) is in test_multiamp.py, where
 the run is trained once.
 """
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -326,3 +327,29 @@ def test_viewer_opens_a_window_on_a_virtual_display_and_closes():
                            "--checkpoint", str(ROOT / "policies" / "paper" / "policy.pt")],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0 and "viewer closed after 0.2 s" in proc.stdout, proc.stderr[-1500:]
+
+
+def fake_run(folder: Path, columns: dict, input_noise: float) -> Path:
+    """A run folder with metrics.csv (iterations 1..40, the given columns) and config.json."""
+    folder.mkdir(parents=True)
+    keys = ["iteration", *columns]
+    lines = [",".join(keys)] + [",".join([str(i)] + [f(i) for f in columns.values()]) for i in range(1, 41)]
+    (folder / "metrics.csv").write_text("\n".join(lines) + "\n")
+    (folder / "config.json").write_text(json.dumps({"disc": {"input_noise": input_noise}}))
+    return folder
+
+
+def test_compare_overlays_the_styles_with_data_and_names_a_missing_run(tmp_path):
+    from PIL import Image
+    # the sit D logs from iteration 21 on (empty before): curve_points keeps 20 rows
+    fixed = fake_run(tmp_path / "fixed", {"disc/walk/d_data": lambda i: "0.9", "disc/sit/d_data":
+                                          lambda i: "0.8" if i > 20 else ""}, 1.0)
+    adaptive = fake_run(tmp_path / "adaptive", {"disc/walk/d_data": lambda i: "0.7",
+                                                "disc/walk/noise": lambda i: str(1 + 0.05 * i)}, 1.0)
+    pts = evaluate.curve_points(evaluate.read_metrics(fixed), "disc/sit/d_data")
+    assert pts.shape == (20, 2) and pts[0].tolist() == [21.0, 0.8]
+    out = evaluate.compare_disc([fixed, adaptive], tmp_path / "cmp.png")
+    # two rows (walk, sit; no duck column) of four 4 x 2.6 in panels at 80 dpi: 1280 x 416 px
+    assert Image.open(out).size == (1280, 416)
+    with pytest.raises(evaluate.EvalError, match=r"compare: .*nowhere/metrics.csv not found"):
+        evaluate.compare_disc([fixed, tmp_path / "nowhere"], tmp_path / "x.png")
