@@ -533,18 +533,30 @@ PLOTS = (("train/reward", "train/task_reward", "train/style_reward"),
          ("rew/lin_vel", "rew/ang_vel", "rew/duck", "rew/alpha", "rew/track_lin", "rew/sit_down"))
 
 
+def read_metrics(run_dir: Path) -> list:
+    path = run_dir / "metrics.csv"
+    if not path.is_file():
+        raise EvalError(f"{path} not found")
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def curve_points(rows: list, key: str) -> np.ndarray:
+    """(iteration, value) of every metrics.csv row that logged key. -> (n, 2)"""
+    return np.array([(float(r["iteration"]), float(r[key])) for r in rows if r.get(key)]).reshape(-1, 2)
+
+
 def plot_curves(run_dir: Path) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    with open(run_dir / "metrics.csv") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_metrics(run_dir)
     fig, axes = plt.subplots(1, len(PLOTS), figsize=(5 * len(PLOTS), 3.5))
     for ax, keys in zip(axes, PLOTS):
         for key in keys:
-            pts = [(float(r["iteration"]), float(r[key])) for r in rows if r.get(key)]
-            if pts:
-                ax.plot(*zip(*pts), label=key)
+            pts = curve_points(rows, key)
+            if len(pts):
+                ax.plot(pts[:, 0], pts[:, 1], label=key)
         ax.set_xlabel("iteration")
         ax.legend(fontsize=7)
     fig.tight_layout()
@@ -557,19 +569,6 @@ def plot_curves(run_dir: Path) -> Path:
 DISC_CURVES = ("d_data", "d_policy", "accuracy", "noise")   # a row of compare_disc's figure per style
 
 
-def read_metrics(run_dir: Path) -> list:
-    path = run_dir / "metrics.csv"
-    if not path.is_file():
-        raise EvalError(f"compare: {path} not found")
-    with open(path) as f:
-        return list(csv.DictReader(f))
-
-
-def curve_points(rows: list, key: str) -> np.ndarray:
-    """(iteration, value) of every metrics.csv row that logged key. -> (n, 2)"""
-    return np.array([(float(r["iteration"]), float(r[key])) for r in rows if r.get(key)]).reshape(-1, 2)
-
-
 def compare_disc(run_dirs: list, out: Path, window: int = 20) -> Path:
     """disc/<style>/<curve> of several runs overlaid (a mean over `window` iterations), one
     row per style with data, one column per curve: fixed against adaptive balance at a glance."""
@@ -577,9 +576,8 @@ def compare_disc(run_dirs: list, out: Path, window: int = 20) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     runs = {run_dir.name: read_metrics(run_dir) for run_dir in run_dirs}
-    configs = {run_dir.name: run_dir / "config.json" for run_dir in run_dirs}
-    noises = {name: json.loads(path.read_text())["disc"]["input_noise"] if path.is_file() else None
-              for name, path in configs.items()}
+    noises = {d.name: json.loads((d / "config.json").read_text())["disc"]["input_noise"]
+              if (d / "config.json").is_file() else None for d in run_dirs}
     styles = [s for s in env_aow.AowEnv.STYLE_NAMES if any(len(curve_points(rows, f"disc/{s}/d_data"))
                                                            for rows in runs.values())]
     fig, axes = plt.subplots(len(styles), len(DISC_CURVES), figsize=(4 * len(DISC_CURVES), 2.6 * len(styles)),
@@ -824,7 +822,8 @@ def parse_command(text: str) -> tuple:
     return vx, yaw
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line: one subcommand per job, each policy command with --run-name/--checkpoint."""
     parser = argparse.ArgumentParser(prog="evaluate.py", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     e = sub.add_parser("eval", help="fixed-seed episodes of every skill -> table, eval.json")
@@ -858,34 +857,38 @@ def main(argv=None) -> int:
                              "(default: runs/<run-name>/checkpoint.pt; for paper without one, "
                              "policies/paper/policy.pt)")
         command.add_argument("--runs-dir", default=str(ROOT / "runs"))
-    args = parser.parse_args(argv)
+    return parser
+
+
+def run_command(args) -> str:
+    """Does what args asks. -> what to print"""
+    if args.command == "compare":
+        return f"wrote {compare_disc(args.run_dirs, args.out)}"
+    run_dir = Path(args.runs_dir) / args.run_name
+    path = policy_of(run_dir, args.checkpoint)
+    out = None if path.name == "checkpoint.pt" else run_dir       # eval.json beside a shipped policy
+    if args.command == "eval":
+        return format_eval(evaluate(path, episodes=args.robots, out_dir=out, action_noise=args.action_noise,
+                                    noise_on=args.noise_on))
+    if args.command == "robustness":
+        return format_robustness(robustness(path, episodes=args.robots, out_dir=out))
+    if args.command == "walk":
+        commands = [parse_command(c) for c in args.cmd or ("0.8,0", "0.8,0.8", "0.8,-0.8", "0,0.8")]
+        return format_gait(walk_gait(path, commands, robots=args.robots), args.robots)
+    if args.command == "export":
+        if path.name != "checkpoint.pt":
+            raise EvalError(f"export: {path} is not a checkpoint.pt (a shipped policy is exported already)")
+        folder = Path(args.out)
+        export_policy(path, folder, onnx=True)
+        return f"wrote {folder / 'policy.pt'}, {folder / 'policy.onnx'}, {folder / 'policy.json'}"
+    return view(path, args.seconds) if args.gui else play(path, run_dir)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     torch.set_num_threads(1)          # the cores belong to the simulation workers
     try:
-        if args.command == "compare":
-            print(f"wrote {compare_disc(args.run_dirs, args.out)}")
-            return 0
-        run_dir = Path(args.runs_dir) / args.run_name
-        path = policy_of(run_dir, args.checkpoint)
-        if args.command == "eval":
-            out = None if path.name == "checkpoint.pt" else run_dir
-            print(format_eval(evaluate(path, episodes=args.robots, out_dir=out, action_noise=args.action_noise,
-                                            noise_on=args.noise_on)))
-        elif args.command == "robustness":
-            out = None if path.name == "checkpoint.pt" else run_dir
-            print(format_robustness(robustness(path, episodes=args.robots, out_dir=out)))
-        elif args.command == "walk":
-            commands = [parse_command(c) for c in args.cmd or ("0.8,0", "0.8,0.8", "0.8,-0.8", "0,0.8")]
-            print(format_gait(walk_gait(path, commands, robots=args.robots), args.robots))
-        elif args.command == "export":
-            if path.name != "checkpoint.pt":
-                raise EvalError(f"export: {path} is not a checkpoint.pt (a shipped policy is exported already)")
-            out = Path(args.out)
-            export_policy(path, out, onnx=True)
-            print(f"wrote {out / 'policy.pt'}, {out / 'policy.onnx'}, {out / 'policy.json'}")
-        elif args.gui:
-            print(view(path, args.seconds))
-        else:
-            print(play(path, run_dir))
+        print(run_command(args))
         return 0
     except EvalError as err:
         print(f"evaluate: {err}", file=sys.stderr)

@@ -351,5 +351,5 @@ def test_compare_overlays_the_styles_with_data_and_names_a_missing_run(tmp_path)
     out = evaluate.compare_disc([fixed, adaptive], tmp_path / "cmp.png")
     # two rows (walk, sit; no duck column) of four 4 x 2.6 in panels at 80 dpi: 1280 x 416 px
     assert Image.open(out).size == (1280, 416)
-    with pytest.raises(evaluate.EvalError, match=r"compare: .*nowhere/metrics.csv not found"):
+    with pytest.raises(evaluate.EvalError, match=r"^\S*nowhere/metrics.csv not found$"):
         evaluate.compare_disc([fixed, tmp_path / "nowhere"], tmp_path / "x.png")
