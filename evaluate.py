@@ -558,7 +558,10 @@ def plot_curves(run_dir: Path) -> Path:
             if len(pts):
                 ax.plot(pts[:, 0], pts[:, 1], label=key)
         ax.set_xlabel("iteration")
-        ax.legend(fontsize=7)
+        if ax.lines:                                   # a data-free run logs no disc/* columns
+            ax.legend(fontsize=7)
+        else:
+            ax.set_title("not logged by this run", fontsize=7)
     fig.tight_layout()
     out = run_dir / "curves.png"
     fig.savefig(out, dpi=80)

@@ -353,3 +353,12 @@ def test_compare_overlays_the_styles_with_data_and_names_a_missing_run(tmp_path)
     assert Image.open(out).size == (1280, 416)
     with pytest.raises(evaluate.EvalError, match=r"^\S*nowhere/metrics.csv not found$"):
         evaluate.compare_disc([fixed, tmp_path / "nowhere"], tmp_path / "x.png")
+
+
+def test_curves_of_a_data_free_run_name_the_empty_panel_without_a_warning(tmp_path):
+    import warnings
+    run = fake_run(tmp_path / "free", {"train/reward": lambda i: "0.05", "episode/length_s": lambda i: "10"}, 1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                 # matplotlib's "No artists with labels" would raise here
+        out = evaluate.plot_curves(run)
+    assert out == run / "curves.png" and out.stat().st_size > 0
