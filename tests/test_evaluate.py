@@ -355,7 +355,7 @@ def test_compare_overlays_the_styles_with_data_and_names_a_missing_run(tmp_path)
         evaluate.compare_disc([fixed, tmp_path / "nowhere"], tmp_path / "x.png")
 
 
-def test_curves_of_a_data_free_run_name_the_empty_panel_without_a_warning(tmp_path):
+def test_curves_of_a_data_free_run_draw_without_a_warning(tmp_path):
     import warnings
     run = fake_run(tmp_path / "free", {"train/reward": lambda i: "0.05", "episode/length_s": lambda i: "10"}, 1.0)
     with warnings.catch_warnings():
