@@ -365,6 +365,7 @@ class Transition:
     phi_next: np.ndarray = None             # (n, P) phi(s_t+1), before any reset
     blown: np.ndarray = None                # the simulation blew up
     failed: np.ndarray = None               # terminated, not a time-out
+    too_fast: np.ndarray = None             # failed by the joint-velocity limits (Sec. III-C)
     command: np.ndarray = None              # (n, 3) the command of this step
     terms: dict = None                      # name -> (n,) float32 weighted reward term
     masks: dict = None                      # name -> (n,) bool, where the term applies
@@ -853,7 +854,8 @@ class World:
         too_fast = (qd[:, LEG_JOINTS] > f * cfg.leg_vel_limit).any(1) | \
             (qd[:, WHEEL_JOINTS] > f * cfg.wheel_vel_limit).any(1)
         failed = self.base_c | (self.leg_c & (self.tasks != TASK_STANDUP)) | tr.blown
-        failed |= (self.table_c & cfg.table_terminates) | (too_fast & cfg.joint_vel_termination)
+        tr.too_fast = too_fast & cfg.joint_vel_termination
+        failed |= (self.table_c & cfg.table_terminates) | tr.too_fast
         if cfg.hop_limit_m > 0:
             failed |= self.hind_lift() > cfg.hop_limit_m
         tr.failed = failed
@@ -952,6 +954,7 @@ class World:
         ended = tr.ended
         tasks = self.tasks[ended]
         episode = {"length_s": self.ep_step[ended] * self.dt, "fell": tr.failed[ended],
+                   "too_fast": tr.too_fast[ended],           # the curriculum's share of the failures
                    "stand_duration_s": self.stand_steps[ended][tasks == TASK_STANDUP] * self.dt,
                    "duck_goal_dist": np.abs(goal_dx[ended][tasks == TASK_DUCK]), "blowups": tr.blown[ended]}
         return {key: v.astype(np.float32) for key, v in episode.items() if len(v)}

@@ -213,6 +213,8 @@ def test_joint_velocity_termination():
         set_state(env, 0, joint_vel=qd)
         _, _, done, ex = env.step(zeros(env))
         assert done.tolist() == [on, False] and not ex["time_outs"].any()
+        # logged as episode/too_fast: robot 0's episode alone ends, by the limit when it is on
+        assert ex["episode"].get("too_fast", np.zeros(0)).tolist() == ([1.0] if on else [])
         env.close()
 
 
