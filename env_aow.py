@@ -954,7 +954,7 @@ class World:
         ended = tr.ended
         tasks = self.tasks[ended]
         episode = {"length_s": self.ep_step[ended] * self.dt, "fell": tr.failed[ended],
-                   "too_fast": tr.too_fast[ended],           # the curriculum's share of the failures
+                   "too_fast": tr.too_fast[ended],           # ended by the joint-velocity limits
                    "stand_duration_s": self.stand_steps[ended][tasks == TASK_STANDUP] * self.dt,
                    "duck_goal_dist": np.abs(goal_dx[ended][tasks == TASK_DUCK]), "blowups": tr.blown[ended]}
         return {key: v.astype(np.float32) for key, v in episode.items() if len(v)}
