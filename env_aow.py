@@ -165,6 +165,7 @@ class EnvConfig:
     wheel_vel_limit: float = 30.0           # robot/README.md
     vel_limit_start: float = 1.0            # curriculum: the limits x this at iteration 0 ...
     vel_limit_iters: int = 0                # ... down to x 1 by this iteration (0: no curriculum)
+    vel_limit_steps: int = 1                # policy steps in a row beyond a limit that end it (1: the first)
     pushes: bool = False                    # random base-velocity kicks (Sec. III-C)
     push_interval_s: float = 15.0           # legged_gym (of 20 s episodes; each robot at its own phase)
     push_vel: float = 1.0                   # legged_gym max_push_vel_xy
@@ -276,8 +277,8 @@ def check_config(cfg: EnvConfig) -> None:
                      (not 0 <= cfg.timed_push_prob <= 1, "timed_push_prob must be in [0, 1]"),
                      (not 0 <= cfg.timed_push_alpha_min_deg < cfg.timed_push_alpha_deg <= 90,
                       "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),
-                     (cfg.vel_limit_start <= 0 or cfg.vel_limit_iters < 0,
-                      "vel_limit_start must be > 0 and vel_limit_iters >= 0"),
+                     (cfg.vel_limit_start <= 0 or cfg.vel_limit_iters < 0 or cfg.vel_limit_steps < 1,
+                      "vel_limit_start must be > 0, vel_limit_iters >= 0 and vel_limit_steps >= 1"),
                      (cfg.terrain and not (cfg.terrain_levels >= 1 and 0 <= cfg.terrain_start_level < cfg.terrain_levels
                                            and cfg.terrain_tile_m >= 2 and cfg.terrain_bump_m >= 0),
                       "terrain needs terrain_levels >= 1, 0 <= terrain_start_level < terrain_levels, "
@@ -469,6 +470,7 @@ class World:
         read from Bullet, all zero; ground[i, 1 + j]: link j of robot i touches the ground (0: base)."""
         n, cfg = self.n, self.cfg
         self.ep_step, self.sit_step, self.prefix, self.stand_steps = np.zeros((4, n), int)
+        self.over_steps = np.zeros(n, int)              # policy steps in a row beyond a velocity limit
         self.stood, self.pushed, self.table_c = np.zeros((3, n), bool)
         self.next_push, self.timed_armed, self.alpha_prev = np.zeros(n, int), np.zeros(n, bool), np.zeros(n)
         self.cmd_base, self.goal_x, self.table_x = np.zeros((n, 3)), np.zeros(n), np.zeros((n, 2))
@@ -658,7 +660,7 @@ class World:
         for robot in idx:
             self._reset_robot(robot)
         idx = np.asarray(idx, dtype=int)
-        self.ep_step[idx] = self.stand_steps[idx] = 0
+        self.ep_step[idx] = self.stand_steps[idx] = self.over_steps[idx] = 0
         self.stood[idx] = self.pushed[idx] = False
         self.last_a[idx] = self.drive_tau[idx] = self.drive_hist[:, idx] = self.tau[idx] = 0.0
         self._sample_commands(idx)
@@ -854,7 +856,9 @@ class World:
         too_fast = (qd[:, LEG_JOINTS] > f * cfg.leg_vel_limit).any(1) | \
             (qd[:, WHEEL_JOINTS] > f * cfg.wheel_vel_limit).any(1)
         failed = self.base_c | (self.leg_c & (self.tasks != TASK_STANDUP)) | tr.blown
-        tr.too_fast = too_fast & cfg.joint_vel_termination
+        # a joint beyond its limit for vel_limit_steps policy steps in a row (1: any step)
+        self.over_steps = np.where(too_fast, self.over_steps + 1, 0)
+        tr.too_fast = (self.over_steps >= cfg.vel_limit_steps) & cfg.joint_vel_termination
         failed |= (self.table_c & cfg.table_terminates) | tr.too_fast
         if cfg.hop_limit_m > 0:
             failed |= self.hind_lift() > cfg.hop_limit_m

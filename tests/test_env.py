@@ -218,6 +218,25 @@ def test_joint_velocity_termination():
         env.close()
 
 
+def test_joint_velocity_termination_after_steps_in_a_row():
+    # vel_limit_steps 2: one step beyond the limit is forgiven, a step back under it starts the
+    # count again, two steps in a row end the episode (robot 1 stays at rest throughout)
+    env = make(n=2, weights=(1, 0, 0), leg_vel_limit=5.0, vel_limit_steps=2)
+    env.reset()
+    fast, still = np.zeros(16), np.zeros(16)
+    fast[2] = 40.0                                                  # LF_KFE far beyond 5 rad/s
+    for qd, ends in ((fast, False), (still, False), (fast, False), (fast, True)):
+        # the still step from rest at the default pose (base at rest too), where the PD holds it
+        rest = dict(joint_pos=Q0, lin_vel=[0, 0, 0], ang_vel=[0, 0, 0]) if qd is still else {}
+        set_state(env, 0, joint_vel=qd, **rest)
+        _, _, done, ex = env.step(zeros(env))
+        assert done.tolist() == [ends, False]
+    assert ex["episode"]["too_fast"].tolist() == [1.0]
+    env.close()
+    with pytest.raises(ValueError, match="vel_limit_steps"):
+        make(n=1, weights=(1, 0, 0), vel_limit_steps=0)
+
+
 def test_hop_termination_ends_a_stand_up_whose_hind_wheels_both_leave_the_ground():
     # robot 0 (stand-up) lifted 0.2 m: one step later (a fall of g dt^2 / 2 = 9.81 * 0.02^2 / 2
     # = 2 mm, the unloaded legs sagging a little) its wheels hang 0.15-0.2 m above the plane,
