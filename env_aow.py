@@ -156,6 +156,8 @@ class EnvConfig:
     actuator_model: bool = False            # Sec. III-C stand-in: lag + latency on leg torque
     actuator_tau_s: float = 0.01            # first-order torque lag time constant (chosen)
     actuator_latency_steps: int = 1         # physics steps of command delay (chosen)
+    actuator_from: int = 0                  # curriculum: no robot's episode with the drive model before
+    actuator_iters: int = 0                 # ... this iteration, then a share rising to all by this (0: all)
     leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps joint speeds here (rad/s), the
                                             # wheels' too (one limit per body); 0: its default, 100 rad/s
     joint_vel_termination: bool = True      # paper Sec. III-C
@@ -163,7 +165,8 @@ class EnvConfig:
                                             # ground before the sit command fails (a hop, not a roll)
     leg_vel_limit: float = 20.0             # chosen: the URDF's 7.5 ends 85 % of random-action steps
     wheel_vel_limit: float = 30.0           # robot/README.md
-    vel_limit_start: float = 1.0            # curriculum: the limits x this at iteration 0 ...
+    vel_limit_from: int = 0                 # curriculum: no velocity termination before this iteration,
+    vel_limit_start: float = 1.0            # ... then the limits x this ...
     vel_limit_iters: int = 0                # ... down to x 1 by this iteration (0: no curriculum)
     vel_limit_steps: int = 1                # policy steps in a row beyond a limit that end it (1: the first)
     pushes: bool = False                    # random base-velocity kicks (Sec. III-C)
@@ -279,12 +282,21 @@ def check_config(cfg: EnvConfig) -> None:
                       "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),
                      (cfg.vel_limit_start <= 0 or cfg.vel_limit_iters < 0 or cfg.vel_limit_steps < 1,
                       "vel_limit_start must be > 0, vel_limit_iters >= 0 and vel_limit_steps >= 1"),
+                     (not 0 <= cfg.vel_limit_from <= max(0, cfg.vel_limit_iters - 1),
+                      "vel_limit_from needs 0 <= vel_limit_from < vel_limit_iters (or 0)"),
+                     (not 0 <= cfg.actuator_from <= max(0, cfg.actuator_iters - 1),
+                      "actuator_from needs 0 <= actuator_from < actuator_iters (or 0)"),
                      (cfg.terrain and not (cfg.terrain_levels >= 1 and 0 <= cfg.terrain_start_level < cfg.terrain_levels
                                            and cfg.terrain_tile_m >= 2 and cfg.terrain_bump_m >= 0),
                       "terrain needs terrain_levels >= 1, 0 <= terrain_start_level < terrain_levels, "
                       "terrain_tile_m >= 2, terrain_bump_m >= 0")):
         if bad:
             raise ValueError(f"EnvConfig: {msg} (task_weights {cfg.task_weights}, num_envs {cfg.num_envs})")
+
+
+def ramp(iteration: int, start: int, end: int) -> float:
+    """A curriculum's progress: 0 up to iteration start, 1 from end on, linear between."""
+    return min(1.0, max(0.0, (iteration - start) / (end - start)))
 
 
 def task_counts(num_envs: int, weights) -> np.ndarray:
@@ -386,8 +398,10 @@ class World:
         self.task_style = TASK_STYLE[self.tasks]                  # (n,) outside prefix and sit
         self.rng = np.random.default_rng(seed)
         # the pushes' own stream: switching them on leaves every other draw as it was
-        self.push_rng, terrain_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+        self.push_rng, terrain_rng, self.drive_rng = (np.random.default_rng(s) for s in
+                                                      np.random.SeedSequence(seed).spawn(3))
         self.vel_factor = 1.0                    # the velocity limits' curriculum factor (AowEnv)
+        self.drive_share = 1.0                   # share of new episodes with the drive model (AowEnv)
         self.n, self.dt = len(ids), self.PHYS_DT * self.DECIMATION
         # the configured durations in policy steps
         self.max_steps = int(round(cfg.episode_s / self.dt))
@@ -477,6 +491,7 @@ class World:
         self.last_a, self.qd_prev, self.tau = np.zeros((3, n, 16))
         self.drive_hist = np.zeros((cfg.actuator_latency_steps + 1, n, 12))   # newest command first
         self.drive_tau = np.zeros((n, 12))
+        self.drive_on = np.ones(n, bool)                # this episode with the drive model (curriculum)
         self.pos, self.lin_w, self.ang_w = np.zeros((3, n, 3))              # world frame
         self.quat = np.zeros((n, 4))                                         # xyzw
         self.q, self.qd, self.wheel_w = np.zeros((n, 16)), np.zeros((n, 16)), np.zeros((n, 4, 3))
@@ -669,6 +684,7 @@ class World:
         # the first random push at a random step of the first interval: robots kicked out of phase
         self.next_push[idx] = self.push_rng.integers(1, self.push_every + 1, len(idx))
         self.timed_armed[idx] = self.push_rng.random(len(idx)) < self.cfg.timed_push_prob
+        self.drive_on[idx] = self.drive_rng.random(len(idx)) < self.drive_share   # all at share 1
         return self._obs()
 
     def _reset_robot(self, robot):
@@ -828,7 +844,8 @@ class World:
             if cfg.actuator_model:
                 # drive stand-in: the command arrives latency steps late, then a first-order lag
                 self.drive_hist = np.concatenate([tau[None], self.drive_hist[:-1]])
-                tau = self.drive_tau = self.drive_tau + gain * (self.drive_hist[-1] - self.drive_tau)
+                self.drive_tau = self.drive_tau + gain * (self.drive_hist[-1] - self.drive_tau)
+                tau = np.where(self.drive_on[:, None], self.drive_tau, tau)
             for body, body_tau in zip(bodies, tau.tolist()):
                 put(body, legs, pb.TORQUE_CONTROL, forces=body_tau)
             with sim_timer:
@@ -971,6 +988,10 @@ class World:
     def set_vel_factor(self, factor):
         """The joint-velocity termination at factor x the limits (the curriculum, AowEnv)."""
         self.vel_factor = float(factor)
+
+    def set_drive_share(self, share):
+        """New episodes take the drive model with probability share (the curriculum, AowEnv)."""
+        self.drive_share = float(share)
 
     def frames(self):
         """The current state as motion-clip frames, columns in FRAME_SLICES order. (n, C)"""
@@ -1228,16 +1249,23 @@ class AowEnv:
         return obs, rew, done, extras
 
     def update_curriculum(self, iteration: int) -> dict:
-        """Sec. III-C's joint-velocity termination, loose at first: the limits x a factor falling
-        linearly from vel_limit_start at iteration 0 to 1 at vel_limit_iters. Called by the
-        training loop before each iteration (an env never told runs at the limits themselves).
-        With terrain, the walk robots' mean tile level too. -> what to log: {} without either"""
-        cfg, out = self.cfg, {}
+        """Sec. III-C's measures phased in, called by the training loop before each iteration
+        (an env never told runs with them in full). The joint-velocity termination: none before
+        vel_limit_from, then the limits x a factor falling linearly from vel_limit_start to 1 at
+        vel_limit_iters. The drive model: in no new episode before actuator_from, then in a
+        share rising linearly to all at actuator_iters. With terrain, the walk robots' mean tile
+        level too. -> what to log: {} with none of these configured"""
+        cfg, out, worlds = self.cfg, {}, len(self.robots_of_world)
         if cfg.joint_vel_termination and cfg.vel_limit_iters > 0:
-            done = min(1.0, iteration / cfg.vel_limit_iters)
-            factor = cfg.vel_limit_start + (1.0 - cfg.vel_limit_start) * done
-            self._call("set_vel_factor", [(factor,)] * len(self.robots_of_world))
+            done = ramp(iteration, cfg.vel_limit_from, cfg.vel_limit_iters)
+            factor = cfg.vel_limit_start + (1.0 - cfg.vel_limit_start) * done \
+                if iteration >= cfg.vel_limit_from else math.inf        # inf: no termination yet
+            self._call("set_vel_factor", [(factor,)] * worlds)
             out["env/leg_vel_limit"] = factor * cfg.leg_vel_limit
+        if cfg.actuator_model and cfg.actuator_iters > 0:
+            share = ramp(iteration, cfg.actuator_from, cfg.actuator_iters)
+            self._call("set_drive_share", [(share,)] * worlds)
+            out["env/drive_share"] = share
         if cfg.terrain:                          # the terrain curriculum's state, for the log
             levels = np.concatenate(self._call("terrain_levels"))
             out["env/terrain_level"] = float(levels.mean()) if len(levels) else 0.0

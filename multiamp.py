@@ -350,6 +350,8 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     logger = Logger(run_dir, keep_until=start if resume else None)
     from tqdm import tqdm           # the bar: iteration, rate, ETA, steps/s, mean reward
     bar = tqdm(total=cfg.iterations, initial=start, disable=not progress, desc="multiamp")
+    if hasattr(env, "update_curriculum"):   # the first episodes too (the drive model is drawn at reset)
+        env.update_curriculum(start)
     obs = env.reset().to(device)                                            # (N, O)
     it, metrics = start, {}
     interrupted, restore_signals = catch_stop_signals()

@@ -561,20 +561,45 @@ def test_duck_command_until_the_goal_and_its_tracking_terms():
         env.close()
 
 
+def knee_moves(iteration=None, **kw):
+    """The four knees' travel (rad) 0.02 s after a 0.5 rad step command, robot 0 walking; with
+    iteration, under that iteration's curricula. -> (4,), what update_curriculum logged"""
+    env = make(n=1, weights=(1, 0, 0), reset_joint_noise=0.0, **kw)
+    logged = env.update_curriculum(iteration) if iteration is not None else {}
+    env.reset()
+    a = zeros(env)
+    a[0, [2, 6, 10, 14]] = 1.0                                  # knees: a 0.5 rad step
+    q = env.step(a)[3]["phi_next"][0, 10:22].numpy()          # leg joints after 0.02 s
+    env.close()
+    return np.abs(q - env_aow.Q0_LEG)[[2, 5, 8, 11]], logged
+
+
 def test_actuator_model_slows_the_knee_response():
-    moved = []
-    for model in (False, True):
-        env = make(n=1, weights=(1, 0, 0), actuator_model=model, reset_joint_noise=0.0)
-        env.reset()
-        a = zeros(env)
-        a[0, [2, 6, 10, 14]] = 1.0                                  # knees: a 0.5 rad step
-        q = env.step(a)[3]["phi_next"][0, 10:22].numpy()          # leg joints after 0.02 s
-        moved.append(np.abs(q - env_aow.Q0_LEG)[[2, 5, 8, 11]])   # the four knees
-        env.close()
+    ideal, drive = knee_moves(actuator_model=False)[0], knee_moves(actuator_model=True)[0]
     # the drive model delays the command 1 physics step and lags it (0.01 s): of a constant
     # command only 0, 1/3, 5/9, 19/27 have arrived after 1..4 steps, so the knees move less
-    assert (moved[1] < 0.8 * moved[0]).all(), moved
-    assert (moved[0] > 0.03).all()                                  # and they do move at all
+    assert (drive < 0.8 * ideal).all(), (drive, ideal)
+    assert (ideal > 0.03).all()                                     # and they do move at all
+
+
+def test_drive_model_curriculum_phases_it_in_by_episode():
+    ideal, drive = knee_moves(actuator_model=False)[0], knee_moves(actuator_model=True)[0]
+    ramp = dict(actuator_model=True, actuator_from=10, actuator_iters=20)
+    # share 0 up to iteration 10, (15 - 10) / (20 - 10) = 0.5 at 15, 1 from 20 on
+    before, logged = knee_moves(0, **ramp)
+    assert logged == {"env/drive_share": 0.0}
+    np.testing.assert_array_equal(before, ideal)                    # no episode with the drive yet
+    after, logged = knee_moves(25, **ramp)
+    assert logged == {"env/drive_share": 1.0}
+    np.testing.assert_array_equal(after, drive)                     # every episode with it
+    env = make(n=32, weights=(1, 0, 0), **ramp)
+    assert env.update_curriculum(15) == {"env/drive_share": 0.5}
+    env.reset()
+    (w,) = env.worlds
+    assert 0.2 < w.drive_on.mean() < 0.8, w.drive_on.mean()         # 32 draws at p = 0.5: sd 0.09
+    env.close()
+    with pytest.raises(ValueError, match="actuator_from"):
+        make(n=1, weights=(1, 0, 0), actuator_from=20, actuator_iters=20)
 
 
 def test_front_wheel_force_carries_its_share_of_the_weight():
@@ -782,6 +807,23 @@ def test_joint_velocity_curriculum_tightens_to_the_limits():
     env.close()
     with pytest.raises(ValueError, match="vel_limit_start"):
         make(n=1, weights=(1, 0, 0), vel_limit_start=0.0)
+    with pytest.raises(ValueError, match="vel_limit_from"):
+        make(n=1, weights=(1, 0, 0), vel_limit_from=100, vel_limit_iters=100)
+
+
+def test_joint_velocity_curriculum_can_start_late():
+    env = make(n=1, weights=(1, 0, 0), leg_vel_limit=2.0, vel_limit_from=40, vel_limit_start=4.0,
+               vel_limit_iters=100)
+    qd = np.zeros(16)
+    qd[2] = 20.0                                                    # as above: ~6.2 rad/s after the step
+    # no termination before 40; then 4 - 3 * (it - 40) / 60: 4 at 40 (limit 8), 2.5 at 70 (5), 1 from 100
+    for it, limit, ends in ((0, math.inf, False), (39, math.inf, False), (40, 8.0, False),
+                            (70, 5.0, True), (100, 2.0, True)):
+        assert env.update_curriculum(it) == {"env/leg_vel_limit": pytest.approx(limit)}
+        env.reset()
+        set_state(env, 0, joint_vel=qd)
+        assert env.step(zeros(env))[2].tolist() == [ends], it
+    env.close()
 
 
 def test_two_workers_match_the_in_process_worlds():

@@ -430,7 +430,9 @@ def test_the_loop_sets_the_env_curricula_before_each_iteration_and_logs_them(tmp
     multiamp.learn(WithCurriculum(8, episode_steps=100), [motion_sampler(0), None], cfg, tmp_path,
                    progress=False)
     steps = cfg.ppo.num_steps
-    assert seen == [(0, 0), (1, steps), (2, 2 * steps)]           # before each roll-out
+    # before the first reset (its episodes start under iteration 0's curricula), then before
+    # each roll-out
+    assert seen == [(0, 0), (0, 0), (1, steps), (2, 2 * steps)]
     with open(tmp_path / "metrics.csv") as f:
         assert [float(r["env/limit"]) for r in csv.DictReader(f)] == [10.0, 9.0, 8.0]
 
