@@ -54,7 +54,11 @@ stderr.
 Rough terrain (terrain, off by default): walk robots on tiles of bumps beside the grid, a
 level per robot moved by Rudin et al.'s curriculum; phi's base height is taken above the
 ground under the base; the observation stays blind (no height scan).
-Left out: the learned actuator network (a first-order lag with latency stands in), terrain
+Drive stand-in (actuator_model, off by default): each leg target reaches its drive
+actuator_latency_steps physics steps late (the bus), the drive's PD runs on fresh q, qd and its
+torque follows through a first-order lag (actuator_tau_s); a delay inside the PD loop instead
+shook a standing robot's legs (EXPERIMENTS.md#drive-in-the-loop).
+Left out: the learned actuator network (the stand-in above), terrain
 types beyond bumps (slopes, stairs), GPU simulation.
 Imports: numpy, torch (interface only), pybullet, the standard library, motion_data (phi).
 Dimensions: N robots, n of one world, O = 63 obs, A = J = 16 actions/joints, L = 12 leg joints,
@@ -153,9 +157,9 @@ class EnvConfig:
     leg_torque_limit: float = 80.0          # ANYmal C URDF effort
     wheel_vel_scale: float = 10.0           # rad/s per action unit: 1 m/s at r = 0.1 m
     wheel_torque_limit: float = 40.0        # robot/README.md
-    actuator_model: bool = False            # Sec. III-C stand-in: lag + latency on leg torque
+    actuator_model: bool = False            # Sec. III-C stand-in: target latency + torque lag (legs)
     actuator_tau_s: float = 0.01            # first-order torque lag time constant (chosen)
-    actuator_latency_steps: int = 1         # physics steps of command delay (chosen)
+    actuator_latency_steps: int = 1         # physics steps the target takes to the drive (chosen)
     actuator_from: int = 0                  # curriculum: no robot's episode with the drive model before
     actuator_iters: int = 0                 # ... this iteration, then a share rising to all by this (0: all)
     leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps joint speeds here (rad/s), the
@@ -489,7 +493,7 @@ class World:
         self.next_push, self.timed_armed, self.alpha_prev = np.zeros(n, int), np.zeros(n, bool), np.zeros(n)
         self.cmd_base, self.goal_x, self.table_x = np.zeros((n, 3)), np.zeros(n), np.zeros((n, 2))
         self.last_a, self.qd_prev, self.tau = np.zeros((3, n, 16))
-        self.drive_hist = np.zeros((cfg.actuator_latency_steps + 1, n, 12))   # newest command first
+        self.drive_hist = np.tile(Q0_LEG, (cfg.actuator_latency_steps + 1, n, 1))   # targets, newest first
         self.drive_tau = np.zeros((n, 12))
         self.drive_on = np.ones(n, bool)                # this episode with the drive model (curriculum)
         self.pos, self.lin_w, self.ang_w = np.zeros((3, n, 3))              # world frame
@@ -677,7 +681,8 @@ class World:
         idx = np.asarray(idx, dtype=int)
         self.ep_step[idx] = self.stand_steps[idx] = self.over_steps[idx] = 0
         self.stood[idx] = self.pushed[idx] = False
-        self.last_a[idx] = self.drive_tau[idx] = self.drive_hist[:, idx] = self.tau[idx] = 0.0
+        self.last_a[idx] = self.drive_tau[idx] = self.tau[idx] = 0.0
+        self.drive_hist[:, idx] = Q0_LEG                # the drive holds the default pose's target
         self._sample_commands(idx)
         self._read(idx, contacts=False)                 # contacts of a teleported body are stale
         self.qd_prev[idx], self.alpha_prev[idx] = self.qd[idx], self.alpha[idx]
@@ -839,12 +844,14 @@ class World:
                 q, qd = self.q[:, LEG_JOINTS], self.qd[:, LEG_JOINTS]
             else:
                 q, qd = np.array([tuple(zip(*get(b, legs)))[:2] for b in bodies]).transpose(1, 0, 2)
+            target = q_target
+            if cfg.actuator_model:   # drive stand-in: the target reaches the drive latency steps late
+                self.drive_hist = np.concatenate([q_target[None], self.drive_hist[:-1]])
+                target = np.where(self.drive_on[:, None], self.drive_hist[-1], q_target)
             # tau = kp (q0 + 0.5 a - q) - kd qd, clipped to the drive's limit
-            tau = np.clip(cfg.kp * (q_target - q) - cfg.kd * qd, -lim, lim)
-            if cfg.actuator_model:
-                # drive stand-in: the command arrives latency steps late, then a first-order lag
-                self.drive_hist = np.concatenate([tau[None], self.drive_hist[:-1]])
-                self.drive_tau = self.drive_tau + gain * (self.drive_hist[-1] - self.drive_tau)
+            tau = np.clip(cfg.kp * (target - q) - cfg.kd * qd, -lim, lim)
+            if cfg.actuator_model:   # the drive's PD runs on its own fresh q, qd; its torque lags
+                self.drive_tau = self.drive_tau + gain * (tau - self.drive_tau)
                 tau = np.where(self.drive_on[:, None], self.drive_tau, tau)
             for body, body_tau in zip(bodies, tau.tolist()):
                 put(body, legs, pb.TORQUE_CONTROL, forces=body_tau)

@@ -582,6 +582,30 @@ def test_actuator_model_slows_the_knee_response():
     assert (ideal > 0.03).all()                                     # and they do move at all
 
 
+def test_drive_latency_delays_the_target_and_its_pd_uses_fresh_measurements():
+    # no lag (tau 0) and a latency of 4 physics steps = one policy step: the legs' drive is then
+    # the ideal PD on the previous step's target (action 0 at the first); the wheels are not
+    # delayed. A delay inside the loop (of the torque, from q and qd 20 ms old) would not match
+    rng = np.random.default_rng(0)
+    acts = [torch.tensor(rng.uniform(-1, 1, (1, 16)), dtype=torch.float32) for _ in range(6)]
+    legs = torch.from_numpy(env_aow.LEG_JOINTS)
+    fed = []
+    for k, a in enumerate(acts):
+        previous = acts[k - 1] if k else torch.zeros(1, 16)
+        ideal = a.clone()
+        ideal[:, legs] = previous[:, legs]
+        fed.append(ideal)
+    phis = []
+    for model, actions in ((True, acts), (False, fed)):
+        env = make(n=1, weights=(1, 0, 0), actuator_model=model, actuator_tau_s=0.0,
+                   actuator_latency_steps=4, reset_joint_noise=0.0, reset_vel_noise=0.0)
+        env.reset()
+        phis.append(np.stack([env.step(a)[3]["phi_next"][0].numpy() for a in actions]))
+        env.close()
+    np.testing.assert_allclose(phis[0], phis[1], atol=1e-6)
+    assert np.abs(phis[1][-1] - phis[1][0]).max() > 0.05             # and the robot did move
+
+
 def test_drive_model_curriculum_phases_it_in_by_episode():
     ideal, drive = knee_moves(actuator_model=False)[0], knee_moves(actuator_model=True)[0]
     ramp = dict(actuator_model=True, actuator_from=10, actuator_iters=20)
