@@ -160,8 +160,8 @@ class EnvConfig:
     actuator_model: bool = False            # Sec. III-C stand-in: target latency + torque lag (legs)
     actuator_tau_s: float = 0.01            # first-order torque lag time constant (chosen)
     actuator_latency_steps: int = 1         # physics steps the target takes to the drive (chosen)
-    actuator_from: int = 0                  # curriculum: no robot's episode with the drive model before
-    actuator_iters: int = 0                 # ... this iteration, then a share rising to all by this (0: all)
+    actuator_from: int = 0                  # curriculum: the drive model in no new episode before this
+    actuator_iters: int = 0                 # ... iteration, then in a share rising to all by this one (0: all)
     leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps joint speeds here (rad/s), the
                                             # wheels' too (one limit per body); 0: its default, 100 rad/s
     joint_vel_termination: bool = True      # paper Sec. III-C
