@@ -57,7 +57,8 @@ ground under the base; the observation stays blind (no height scan).
 Drive stand-in (actuator_model, off by default): each leg target reaches its drive
 actuator_latency_steps physics steps late (the bus), the drive's PD runs on fresh q, qd and its
 torque follows through a first-order lag (actuator_tau_s); a delay inside the PD loop instead
-shook a standing robot's legs (EXPERIMENTS.md#drive-in-the-loop).
+shook a standing robot's legs (EXPERIMENTS.md#drive-in-the-loop). With actuator_saturation_nm
+> 0 the drive's torque also follows an electric motor's torque-speed curve (torque_speed_clip).
 Left out: the learned actuator network (the stand-in above), terrain
 types beyond bumps (slopes, stairs), GPU simulation.
 Imports: numpy, torch (interface only), pybullet, the standard library, motion_data (phi).
@@ -160,6 +161,8 @@ class EnvConfig:
     actuator_model: bool = False            # Sec. III-C stand-in: target latency + torque lag (legs)
     actuator_tau_s: float = 0.01            # first-order torque lag time constant (chosen)
     actuator_latency_steps: int = 1         # physics steps the target takes to the drive (chosen)
+    actuator_saturation_nm: float = 0.0     # > 0: the torque-speed curve, torque_speed_clip (Isaac Lab's
+    actuator_speed_rad_s: float = 7.5       # ANYdrive 3: 120 Nm, no torque left at 7.5 rad/s); 0: none
     actuator_from: int = 0                  # curriculum: the drive model in no new episode before this
     actuator_iters: int = 0                 # ... iteration, then in a share rising to all by this one (0: all)
     leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps joint speeds here (rad/s), the
@@ -288,6 +291,8 @@ def check_config(cfg: EnvConfig) -> None:
                       "vel_limit_start must be > 0, vel_limit_iters >= 0 and vel_limit_steps >= 1"),
                      (not 0 <= cfg.vel_limit_from <= max(0, cfg.vel_limit_iters - 1),
                       "vel_limit_from needs 0 <= vel_limit_from < vel_limit_iters (or 0)"),
+                     (cfg.actuator_saturation_nm < 0 or cfg.actuator_speed_rad_s <= 0,
+                      "actuator_saturation_nm must be >= 0 (0: no torque-speed curve), actuator_speed_rad_s > 0"),
                      (not 0 <= cfg.actuator_from <= max(0, cfg.actuator_iters - 1),
                       "actuator_from needs 0 <= actuator_from < actuator_iters (or 0)"),
                      (cfg.terrain and not (cfg.terrain_levels >= 1 and 0 <= cfg.terrain_start_level < cfg.terrain_levels
@@ -296,6 +301,15 @@ def check_config(cfg: EnvConfig) -> None:
                       "terrain_tile_m >= 2, terrain_bump_m >= 0")):
         if bad:
             raise ValueError(f"EnvConfig: {msg} (task_weights {cfg.task_weights}, num_envs {cfg.num_envs})")
+
+
+def torque_speed_clip(tau, qd, saturation: float, speed: float, limit: float):
+    """An electric drive's torque-speed curve (Isaac Lab's DCMotor model): the torque it can
+    give in the direction it turns falls linearly from `saturation` at rest to 0 at `speed`
+    (more against it), never past +-limit: the URDF's speed limit becomes physical."""
+    top = np.clip(saturation * (1.0 - qd / speed), 0.0, limit)
+    bottom = np.clip(saturation * (-1.0 - qd / speed), -limit, 0.0)
+    return np.clip(tau, bottom, top)
 
 
 def ramp(iteration: int, start: int, end: int) -> float:
@@ -852,7 +866,9 @@ class World:
             tau = np.clip(cfg.kp * (target - q) - cfg.kd * qd, -lim, lim)
             if cfg.actuator_model:   # the drive's PD runs on its own fresh q, qd; its torque lags
                 self.drive_tau = self.drive_tau + gain * (tau - self.drive_tau)
-                tau = np.where(self.drive_on[:, None], self.drive_tau, tau)
+                drive = self.drive_tau if cfg.actuator_saturation_nm <= 0 else torque_speed_clip(
+                    self.drive_tau, qd, cfg.actuator_saturation_nm, cfg.actuator_speed_rad_s, lim)
+                tau = np.where(self.drive_on[:, None], drive, tau)
             for body, body_tau in zip(bodies, tau.tolist()):
                 put(body, legs, pb.TORQUE_CONTROL, forces=body_tau)
             with sim_timer:

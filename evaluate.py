@@ -430,6 +430,8 @@ ROBUSTNESS = {                           # condition -> env overrides, one distu
     # the same kick forwards: env_aow's backwards kick should be the worse of the two
     "timed_pushes_forward": {"timed_pushes": True, "timed_push_prob": 1.0, "timed_push_vel": -0.5},
     "actuator_model": {"actuator_model": True},
+    # and with an electric drive's torque-speed curve (Isaac Lab's ANYdrive 3: 120 Nm, 7.5 rad/s)
+    "torque_speed": {"actuator_model": True, "actuator_saturation_nm": 120.0},
     "friction_0.5": {"wheel_friction": 0.5},
     "friction_1.25": {"wheel_friction": 1.25},
     "payload_-5kg": {"payload_kg": -5.0},

@@ -606,6 +606,33 @@ def test_drive_latency_delays_the_target_and_its_pd_uses_fresh_measurements():
     assert np.abs(phis[1][-1] - phis[1][0]).max() > 0.05             # and the robot did move
 
 
+def test_torque_speed_curve_by_hand_and_on_the_knees():
+    # Isaac Lab's ANYdrive 3 numbers: 120 Nm saturation, 80 Nm limit, 7.5 rad/s. In the
+    # direction of motion the drive has 120 (1 - qd / 7.5), from 0 to 80: at 5 rad/s 120 / 3 =
+    # 40; at 2.5 rad/s 120 * 2/3 = 80, the limit; at 7.5 and beyond 0 (it does not brake).
+    # Against the motion 120 (-1 - qd / 7.5), from -80 to 0: at -5 rad/s 120 * (-1/3) = -40
+    tau = np.array([100.0, -100.0, 80.0, 80.0, -80.0, 50.0, 50.0, -30.0, -80.0])
+    qd = np.array([0.0, 0.0, 2.5, 5.0, 5.0, 7.5, 10.0, 10.0, -5.0])
+    np.testing.assert_allclose(env_aow.torque_speed_clip(tau, qd, 120.0, 7.5, 80.0),
+                               [80.0, -80.0, 80.0, 40.0, -80.0, 0.0, 0.0, -30.0, -40.0])
+    fastest = {}
+    for saturation in (0.0, 120.0):             # 0: the drive stand-in without the curve
+        env = make(n=1, weights=(1, 0, 0), actuator_model=True, actuator_saturation_nm=saturation,
+                   reset_joint_noise=0.0)
+        env.reset()
+        a = zeros(env)
+        a[0, [2, 6, 10, 14]] = -3.0                                 # knees: a 1.5 rad step
+        env.step(a)
+        (w,) = env.worlds
+        fastest[saturation] = np.abs(w.qd[0, env_aow.LEG_JOINTS][[2, 5, 8, 11]]).max()
+        env.close()
+    # without the curve the knees reach 18.2 rad/s within 0.02 s, with it 10.5 (Bullet's 5 ms
+    # steps overshoot the 7.5 rad/s where the torque runs out)
+    assert fastest[0.0] > 12.0 and fastest[120.0] < 0.7 * fastest[0.0], fastest
+    with pytest.raises(ValueError, match="actuator_saturation_nm"):
+        make(n=1, weights=(1, 0, 0), actuator_saturation_nm=-1.0)
+
+
 def test_drive_model_curriculum_phases_it_in_by_episode():
     ideal, drive = knee_moves(actuator_model=False)[0], knee_moves(actuator_model=True)[0]
     ramp = dict(actuator_model=True, actuator_from=10, actuator_iters=20)

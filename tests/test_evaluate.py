@@ -207,6 +207,8 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
                        "timed_pushes_forward": {"timed_pushes": True, "timed_push_prob": 1.0,
                                                 "timed_push_vel": -0.5},
                        "actuator_model": {"actuator_model": True} if not calm.actuator_model else {},
+                       "torque_speed": {"actuator_saturation_nm": 120.0,
+                                        **({"actuator_model": True} if not calm.actuator_model else {})},
                        "friction_0.5": {"wheel_friction": 0.5}, "friction_1.25": {"wheel_friction": 1.25},
                        "payload_-5kg": {"payload_kg": -5.0}, "payload_+5kg": {"payload_kg": 5.0},
                        **{f"terrain_level_{k}": {"terrain": True, "terrain_curriculum": False,
