@@ -128,7 +128,7 @@ PRESETS = {
         "env.actuator_model": (True, "Sec. III-C: an actuator model (target latency + torque lag stand-in)"),
         "env.joint_vel_termination": (True, "Sec. III-C: a safety tolerance to the limits"),
         "env.leg_vel_limit": (7.5, "the URDF's, robot/README.md"),
-        "env.vel_limit_from": (600, "once the stand-up is found (it lags `paper`'s by 100+); at 300 it was not"),
+        "env.vel_limit_from": (600, "once the stand-up is found (it lags `paper`'s by ~300); at 300 it was not"),
         "env.vel_limit_start": (4.0, "loose first: the full limit ends most random-action steps"),
         "env.vel_limit_iters": (1200, "at the limits for the last 200 iterations"),
         "env.sit_dof_vel_legs_only": (True, "Table II: r_dof_vel without the wheels"),

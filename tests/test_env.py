@@ -610,7 +610,8 @@ def test_torque_speed_curve_by_hand_and_on_the_knees():
     # Isaac Lab's ANYdrive 3 numbers: 120 Nm saturation, 80 Nm limit, 7.5 rad/s. In the
     # direction of motion the drive has 120 (1 - qd / 7.5), from 0 to 80: at 5 rad/s 120 / 3 =
     # 40; at 2.5 rad/s 120 * 2/3 = 80, the limit; at 7.5 and beyond 0 (it does not brake).
-    # Against the motion 120 (-1 - qd / 7.5), from -80 to 0: at -5 rad/s 120 * (-1/3) = -40
+    # The lower bound 120 (-1 - qd / 7.5), from -80 to 0, is its mirror: turning at -5 rad/s the
+    # drive has 120 * (-1/3) = -40 in the direction of motion, against it the full -80 at +5 rad/s
     tau = np.array([100.0, -100.0, 80.0, 80.0, -80.0, 50.0, 50.0, -30.0, -80.0])
     qd = np.array([0.0, 0.0, 2.5, 5.0, 5.0, 7.5, 10.0, 10.0, -5.0])
     np.testing.assert_allclose(env_aow.torque_speed_clip(tau, qd, 120.0, 7.5, 80.0),
