@@ -746,7 +746,8 @@ def config_for_run(args, run_dir: Path) -> TrainConfig:
         return build_config(args.preset or "paper", flags, args.set or ())[0]
     state = read_checkpoint(run_dir / "checkpoint.pt")
     saved = config_from_dict(state["config"])
-    cfg, _ = build_config(saved.preset, {**flags, "preset": args.preset, "run_name": None},
+    # run_name: the folder it continues in (a branch copied from another run names its own)
+    cfg, _ = build_config(saved.preset, {**flags, "preset": args.preset, "run_name": run_dir.name},
                           args.set or (), base=saved)
     before, after = all_settings(saved), all_settings(cfg)
     for key in FIXED_ON_RESUME:            # compared as JSON: a saved tuple comes back a list

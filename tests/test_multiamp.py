@@ -7,6 +7,7 @@ other, the discriminators, the routing into B^i, the style reward and PPO work t
 """
 import csv
 import os
+import shutil
 import json
 from pathlib import Path
 
@@ -326,6 +327,14 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
     assert json.loads((run_dir / "config.json").read_text())["disc"]["style_weight"] == 0.02
     with open(run_dir / "metrics.csv") as f:
         assert [float(r["iteration"]) for r in csv.DictReader(f)] == [1, 2, 3, 4]
+    # ... and a branch (the run's files copied to another folder) resumes under its own name
+    (tmp_path / "b").mkdir()
+    for name in ("checkpoint.pt", "config.json", "metrics.csv"):
+        shutil.copy(run_dir / name, tmp_path / "b" / name)
+    run_cli("train", "--preset", "smoke", "--runs-dir", runs, "--run-name", "b", "--resume",
+            "--iterations", "5", "--no-eval")
+    assert json.loads((tmp_path / "b" / "config.json").read_text())["run_name"] == "b"
+    assert json.loads((run_dir / "config.json").read_text())["run_name"] == "s"
 
     out = run_cli("eval", "--checkpoint", str(run_dir / "checkpoint.pt"), "--robots", "2",
                   program="evaluate.py").stdout
