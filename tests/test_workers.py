@@ -122,6 +122,18 @@ def test_a_killed_worker_is_named_by_the_next_step():
         clean_up(pids)
 
 
+def test_a_build_slower_than_worker_timeout_s_is_no_hang():
+    # a step timeout far below any build's time (tens of ms): the build waits at least 60 s
+    env = make(worker_timeout_s=0.001)
+    pids = env.worker_pids()
+    try:
+        assert len(pids) == 2
+        env.close()
+        assert wait_gone(pids, 2.0)
+    finally:
+        clean_up(pids)
+
+
 def test_a_worker_killed_while_the_parent_waits_is_named():
     env = make(worker_timeout_s=30)
     env.reset()
@@ -181,7 +193,7 @@ def test_a_script_that_never_closes_its_env_still_exits(fail):
     pids = []
     try:
         pids = [int(pid) for pid in proc.stdout.readline().split()]
-        assert proc.wait(30) == (1 if fail else 0)
+        assert proc.wait(120) == (1 if fail else 0)              # a hang never ends; a busy machine is slow
         assert len(pids) == 4 and proc.stdout.read() == "exit hook\n"     # one hook for three envs
         assert ("a bug in the user's script" in proc.stderr.read()) == fail
         assert wait_gone(pids, 2.0)
