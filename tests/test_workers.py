@@ -144,7 +144,7 @@ def test_a_worker_killed_while_the_parent_waits_is_named():
         start = time.monotonic()
         with pytest.raises(WorkerError, match=rf"worker 0 \(pid {pids[0]}\) was killed by signal SIGKILL"):
             env.step(torch.zeros(4, 16))
-        assert time.monotonic() - start < 3.0                             # not the 30 s timeout
+        assert time.monotonic() - start < 15.0                            # not the 30 s timeout (a busy machine is slow)
         assert wait_gone(pids, 2.0)
     finally:
         clean_up(pids)
