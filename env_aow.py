@@ -1105,6 +1105,7 @@ def _worker(conn, cfg, specs, who, inherited, parent_pid, death_signal):
         return
 
 
+BUILD_TIMEOUT_MIN_S = 60.0    # a build is no step, and a busy machine builds slowly
 _ENVS_WITH_WORKERS = weakref.WeakSet()          # what _stop_at_exit stops; a closed env leaves it
 
 
@@ -1173,8 +1174,8 @@ class AowEnv:
         atexit.register(_stop_at_exit)
         _ENVS_WITH_WORKERS.add(self)
         for k, robots in enumerate(self.robots_of_worker):
-            # never under a minute: the build is no step, and a busy machine builds slowly
-            self._answer(k, "the build", max(self.cfg.worker_timeout_s, 60.0) * (1 + len(robots) / 256))
+            timeout = max(self.cfg.worker_timeout_s, BUILD_TIMEOUT_MIN_S) * (1 + len(robots) / 256)
+            self._answer(k, "the build", timeout)
 
     def worker_pids(self) -> list:
         """Process ids of the workers (empty in-process or once closed)."""

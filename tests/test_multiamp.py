@@ -6,9 +6,9 @@ policy, switched by the selector, circles under one style and drives straight un
 other, the discriminators, the routing into B^i, the style reward and PPO work together.
 """
 import csv
+import json
 import os
 import shutil
-import json
 from pathlib import Path
 
 import pytest

@@ -144,7 +144,7 @@ def test_a_worker_killed_while_the_parent_waits_is_named():
         start = time.monotonic()
         with pytest.raises(WorkerError, match=rf"worker 0 \(pid {pids[0]}\) was killed by signal SIGKILL"):
             env.step(torch.zeros(4, 16))
-        assert time.monotonic() - start < 15.0                            # not the 30 s timeout (a busy machine is slow)
+        assert time.monotonic() - start < 15.0             # not the 30 s timeout; a busy machine is slow
         assert wait_gone(pids, 2.0)
     finally:
         clean_up(pids)
@@ -193,7 +193,7 @@ def test_a_script_that_never_closes_its_env_still_exits(fail):
     pids = []
     try:
         pids = [int(pid) for pid in proc.stdout.readline().split()]
-        assert proc.wait(120) == (1 if fail else 0)              # a hang never ends; a busy machine is slow
+        assert proc.wait(120) == (1 if fail else 0)        # a hang never ends; a busy machine is slow
         assert len(pids) == 4 and proc.stdout.read() == "exit hook\n"     # one hook for three envs
         assert ("a bug in the user's script" in proc.stderr.read()) == fail
         assert wait_gone(pids, 2.0)
