@@ -211,9 +211,9 @@ class EnvConfig:
     wheel_friction: float = 1.0             # chosen, x ground 1.0: Bullet's 0.5 x 0.5 lets the legs splay
     robots_per_world: int = 32              # chosen: Bullet's solver slows past ~32 per world
     worker_timeout_s: float = 120.0         # a worker silent this long is hung (a step of 128 robots
-                                            # takes ~0.1 s); its build gets this (at least 60 s)
-                                            # once more per 256 robots (~10 ms a robot, slower on a
-                                            # busy machine)
+                                            # takes ~0.1 s); its build gets this (at least
+                                            # BUILD_TIMEOUT_MIN_S) once more per 256 robots
+                                            # (~10 ms a robot, slower on a busy machine)
 
 
 OBS_SCALES = np.concatenate([[2.0] * 3, [0.25] * 3, [1.0] * 3, [2.0, 2.0, 0.25], [1.0] * 12,
