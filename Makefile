@@ -54,7 +54,7 @@ teachers: $(STAMP)  ## train the walk and stand-up teachers (runs/) and ship the
 	$(PY) multiamp.py train --preset standup_teacher --run-name standup_teacher $(ARGS)
 	$(PY) data/generate.py ship
 
-data: $(STAMP)  ## regenerate the motion clips in data/ from the teachers in data/policies/ and the duck optimisation
+data: $(STAMP)  ## regenerate the motion clips in data/ from the teachers in data/policies/ and the duck optimisation, and score the teachers against them
 	$(PY) data/generate.py $(ARGS)
 
 clean:  ## remove the virtual environment and caches (keeps runs/)

@@ -16,10 +16,11 @@ is followed here with what this project has, so the clips fit the robot that lea
     recorded from rest until it has stood, refused if it falls or kneels;
     sitdown = motion_data.reverse(standup).
 The teachers live in data/policies/<name>/ (TorchScript actor, policy.json): `make teachers`
-trains them and `generate.py ship` copies them there from runs/.
+trains them, `generate.py ship` copies them there from runs/ and `generate.py score` (the last
+step of `make data`) evaluates them, their style rows against the clips just recorded.
 Each clip also gets a strip of five frames rendered headless (data/strips/).
 
-Shell: python data/generate.py [all|walk|duck|standup|strips|ship [--teacher NAME]]
+Shell: python data/generate.py [all|walk|duck|standup|strips|score|ship [--teacher NAME]]
 
 Left out: an MPC (the duck's tracking law is a fixed-gain controller), uneven ground (the
 env's ground is a plane).
@@ -33,7 +34,7 @@ from __future__ import annotations
 
 import argparse
 import math
-import shutil
+import os
 import sys
 import time
 import xml.etree.ElementTree as ET
@@ -662,28 +663,49 @@ def make_strips():
 # Shell
 # =========================================================================================
 def ship_teachers(runs: Path = ROOT / "runs", names=TEACHER_NAMES):
-    """runs/<teacher>/checkpoint.pt -> data/policies/<teacher>/: policy.pt, policy.json, eval.json."""
+    """runs/<teacher>/checkpoint.pt -> data/policies/<teacher>/: policy.pt, policy.json. The
+    training-end eval.json stays in runs/: its style row is scored against the clips of before
+    `make data` records new ones from this teacher, so score_teachers writes the shipped one."""
     import evaluate
     for name in names:
         checkpoint = runs / name / "checkpoint.pt"
         if not checkpoint.is_file():
             raise RecordError(f"{checkpoint}: train it first (`make teachers`)")
         out = evaluate.export_policy(checkpoint, TEACHERS / name).parent
-        if (runs / name / "eval.json").is_file():
-            shutil.copy(runs / name / "eval.json", out / "eval.json")
-        print(f"teacher {name}: {out.relative_to(ROOT)}")
+        stale = out / "eval.json"
+        if stale.is_file():                  # the previous teacher's table: not this policy's
+            stale.unlink()
+            print(f"teacher {name}: removed {os.path.relpath(stale)} (the previous teacher's); "
+                  f"`generate.py score` writes this one's")
+        print(f"teacher {name}: {os.path.relpath(out)}")
+
+
+def score_teachers(names=TEACHER_NAMES, robots: int = 32):
+    """data/policies/<teacher>/eval.json: each teacher evaluated as the students are, its style
+    row against the clips now in data/ (the floor of the style score, EXPERIMENTS teacher-floor)."""
+    import evaluate
+    for name in names:
+        policy = TEACHERS / name / "policy.pt"
+        if not policy.is_file():
+            raise RecordError(f"{policy}: no such teacher; `make teachers`")
+        # named relative to where it is run from (the repository root under make), so the
+        # committed table carries no machine's path
+        table = evaluate.evaluate(Path(os.path.relpath(policy)), episodes=robots, out_dir=policy.parent)
+        rows = ", ".join(f"{k} {v['nn_distance']:.3f} (AUC {v['auc']:.3f})" for k, v in table["style"].items())
+        print(f"teacher {name}: {os.path.relpath(policy.parent / 'eval.json')}, style {rows}")
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="data/generate.py", description=__doc__.split("\n")[0])
     parser.add_argument("what", nargs="?", default="all",
-                        choices=("all", "walk", "duck", "standup", "strips", "ship"),
-                        help="ship: copy the trained teachers of runs/ into data/policies/")
+                        choices=("all", "walk", "duck", "standup", "strips", "score", "ship"),
+                        help="ship: copy the trained teachers of runs/ into data/policies/; "
+                             "score: their eval.json against the clips in data/ (all ends with it)")
     parser.add_argument("--teacher", action="append", choices=TEACHER_NAMES,
-                        help="ship only this teacher (repeatable; default: both)")
+                        help="ship or score only this teacher (repeatable; default: both)")
     args = parser.parse_args(argv)
-    if args.teacher and args.what != "ship":
-        parser.error("--teacher goes with ship only")
+    if args.teacher and args.what not in ("ship", "score"):
+        parser.error("--teacher goes with ship or score only")
     t0 = time.perf_counter()
     try:
         if args.what == "ship":
@@ -696,6 +718,8 @@ def main(argv=None) -> int:
             make_standup()
         if args.what in ("all", "strips"):
             make_strips()
+        if args.what in ("all", "score"):
+            score_teachers(names=args.teacher or TEACHER_NAMES)
     except RecordError as err:
         print(f"generate: {err}", file=sys.stderr)
         return 2

@@ -8,6 +8,7 @@ that match its positions. The kinematics of data/generate.py are checked against
 its optimiser against a closed-form minimum, and short real runs of it against the files.
 """
 import importlib.util
+import json
 import math
 import sys
 import xml.etree.ElementTree as ET
@@ -415,6 +416,50 @@ def test_a_missing_teacher_or_run_is_named(tmp_path):
         gen.load_teacher("no_such_teacher")
     with pytest.raises(gen.RecordError, match="walk_teacher/checkpoint.pt: train it first"):
         gen.ship_teachers(tmp_path)
+
+
+def test_ship_leaves_the_training_end_table_behind_and_removes_the_previous_one(tmp_path, monkeypatch):
+    # the run's eval.json was scored against the clips of before `make data`, so it must not
+    # travel; the previous teacher's table in the shipped folder is not this policy's either
+    import evaluate
+    run = tmp_path / "runs" / "walk_teacher"
+    run.mkdir(parents=True)
+    (run / "checkpoint.pt").write_bytes(b"new")
+    (run / "eval.json").write_text('{"style": "scored against the old clips"}')
+    shipped = tmp_path / "policies" / "walk_teacher"
+    shipped.mkdir(parents=True)
+    (shipped / "eval.json").write_text('{"checkpoint": "the previous teacher"}')
+
+    def export(checkpoint, out_dir):                  # stands in for the TorchScript export
+        (out_dir / "policy.pt").write_bytes(checkpoint.read_bytes())
+        return out_dir / "policy.pt"
+    monkeypatch.setattr(evaluate, "export_policy", export)
+    monkeypatch.setattr(gen, "TEACHERS", tmp_path / "policies")
+    gen.ship_teachers(tmp_path / "runs", names=("walk_teacher",))
+    assert sorted(f.name for f in shipped.iterdir()) == ["policy.pt"]
+    assert (shipped / "policy.pt").read_bytes() == b"new"
+    assert (run / "eval.json").is_file()              # nothing lost: it stays with its run
+
+
+@pytest.mark.slow
+def test_score_writes_the_teachers_table_against_the_clips_in_data(tmp_path, monkeypatch):
+    # the walk teacher copied alone, 2 robots: its table replaces a stale one, names the
+    # policy without a machine's path and carries a style row of the walk, near the walk clips
+    # recorded from this very teacher (0.551 measured at 2 robots; the students lie at
+    # 0.84-0.96 and their data-free twins at 1.09-1.13, at 32)
+    import shutil
+    folder = tmp_path / "walk_teacher"
+    shutil.copytree(gen.TEACHERS / "walk_teacher", folder)
+    (folder / "eval.json").write_text('{"style": {"walk": "stale"}}')
+    monkeypatch.setattr(gen, "TEACHERS", tmp_path)
+    gen.score_teachers(("walk_teacher",), robots=2)
+    table = json.loads((folder / "eval.json").read_text())
+    assert table["robots"] == 2 and table["iteration"] == 1500
+    assert not Path(table["checkpoint"]).is_absolute() and table["checkpoint"].endswith("walk_teacher/policy.pt")
+    assert list(table["style"]) == ["walk"] and table["style"]["walk"]["transitions"] > 0
+    assert table["style"]["walk"]["nn_distance"] < 0.7
+    with pytest.raises(gen.RecordError, match="standup_teacher/policy.pt: no such teacher"):
+        gen.score_teachers(("standup_teacher",), robots=2)
 
 
 def test_too_fast_names_the_first_leg_joint_over_the_urdf_limit():
