@@ -287,11 +287,16 @@ def load_teacher(name: str):
     """(act: raw obs -> mean action, the teacher run's settings) of data/policies/<name>/;
     every teacher is recorded by its mean action, deterministically."""
     import evaluate
+    act, config, _ = evaluate.load_policy(teacher_policy(name))
+    return act, config
+
+
+def teacher_policy(name: str) -> Path:
+    """data/policies/<name>/policy.pt, or a RecordError naming it."""
     path = TEACHERS / name / "policy.pt"
     if not path.is_file():
         raise RecordError(f"{path}: no such teacher; `make teachers` trains and ships it")
-    act, config, _ = evaluate.load_policy(path)
-    return act, config
+    return path
 
 
 def teacher_env(config: dict, task: int, **overrides):
@@ -685,9 +690,7 @@ def score_teachers(names=TEACHER_NAMES, robots: int = 32):
     row against the clips now in data/ (the floor of the style score, EXPERIMENTS teacher-floor)."""
     import evaluate
     for name in names:
-        policy = TEACHERS / name / "policy.pt"
-        if not policy.is_file():
-            raise RecordError(f"{policy}: no such teacher; `make teachers`")
+        policy = teacher_policy(name)
         # named relative to where it is run from (the repository root under make), so the
         # committed table carries no machine's path
         table = evaluate.evaluate(Path(os.path.relpath(policy)), episodes=robots, out_dir=policy.parent)
