@@ -241,14 +241,17 @@ def auc(scores_pos: np.ndarray, scores_neg: np.ndarray) -> float:
 
 
 def two_sample_score(x_policy: np.ndarray, x_data: np.ndarray, floors: np.ndarray, seed: int = 0,
-                     steps: int = 300) -> dict:
+                     steps: int = 300, robots: np.ndarray = None) -> dict:
     """x_*: (n, D) transitions, floors: (D,). A fresh MLP classifier trained on half of each
     sample and scored on the other half: its ROC AUC (0.5: indistinguishable, 1: apart); the
     mean distance of a policy transition to its nearest data transition, RMS over columns in
-    units of max(pooled std, floor); and the columns whose means differ most in those units."""
+    units of max(pooled std, floor); and the columns whose means differ most in those units.
+    robots (n,): which robot made each policy transition; adds that distance per robot and
+    its 95 % interval over robots resampled (nn_ci)."""
     rng, gen = np.random.default_rng(seed), torch.Generator().manual_seed(seed)
     n = min(len(x_policy), len(x_data), STYLE_SAMPLES)
-    x_p = x_policy[np.linspace(0, len(x_policy) - 1, n).astype(int)]
+    kept = np.linspace(0, len(x_policy) - 1, n).astype(int)
+    x_p = x_policy[kept]
     x_d = x_data[np.linspace(0, len(x_data) - 1, n).astype(int)]
     scale = np.maximum(np.concatenate([x_p, x_d]).std(0), floors)                    # (D,)
     z_p, z_d = x_p / scale, x_d / scale
@@ -276,14 +279,39 @@ def two_sample_score(x_policy: np.ndarray, x_data: np.ndarray, floors: np.ndarra
     nearest = torch.cat([torch.cdist(chunk, zd).min(1).values for chunk in zp.split(1024)])
     gap = np.abs(z_p.mean(0) - z_d.mean(0))                                          # (D,)
     names = phi_names()
-    return {"auc": score, "nn_distance": float(nearest.mean() / math.sqrt(z_p.shape[1])),
-            "transitions": int(n), "largest_gaps": [[names[i], round(float(gap[i]), 3)] for i in np.argsort(-gap)[:3]]}
+    out = {"auc": score, "nn_distance": float(nearest.mean() / math.sqrt(z_p.shape[1])), "transitions": int(n),
+           "largest_gaps": [[names[i], round(float(gap[i]), 3)] for i in np.argsort(-gap)[:3]]}
+    if robots is not None:
+        _, which, counts = np.unique(robots[kept], return_inverse=True, return_counts=True)
+        per = np.bincount(which, nearest.numpy() / math.sqrt(z_p.shape[1])) / counts
+        out["nn_by_robot"] = [[float(m), int(c)] for m, c in zip(per, counts)]
+        out["nn_ci"] = list(nn_interval(out["nn_by_robot"]))
+    return out
 
 
-def style_transitions(records: dict, alive: np.ndarray, style: int) -> np.ndarray:
-    """The policy's transitions (phi(s), phi(s')) while its selector was `style`. (n, 2 P)"""
+def nn_resampled(by_robot: list, rng, resamples: int) -> np.ndarray:
+    """The mean distance of each of `resamples` draws of as many robots, with replacement,
+    from by_robot [[mean distance, transitions], ...]: a robot counts by its transitions."""
+    m, c = np.asarray(by_robot, dtype=float).T                                     # (R,), (R,)
+    draws = rng.multinomial(len(m), np.full(len(m), 1.0 / len(m)), size=resamples)  # (B, R)
+    return (draws @ (m * c)) / (draws @ c)
+
+
+def nn_interval(by_robot: list, other: list = None, resamples: int = 2000, seed: int = 0) -> tuple:
+    """95 % percentile-bootstrap interval over robots of the nn_distance, or with `other` (a
+    second policy's nn_by_robot, drawn independently) of the ratio nn_distance / other's."""
+    rng = np.random.default_rng(seed)
+    x = nn_resampled(by_robot, rng, resamples)
+    if other is not None:
+        x = x / nn_resampled(other, rng, resamples)
+    return tuple(float(v) for v in np.percentile(x, [2.5, 97.5]))
+
+
+def style_transitions(records: dict, alive: np.ndarray, style: int) -> tuple:
+    """The policy's transitions (phi(s), phi(s')) while its selector was `style`, and the robot
+    of each. (n, 2 P), (n,)"""
     mask = alive & (records["style"] == style)                                      # (T, N)
-    return np.concatenate([records["phi"][mask], records["phi_next"][mask]], 1)
+    return (np.concatenate([records["phi"][mask], records["phi_next"][mask]], 1), np.nonzero(mask)[1])
 
 
 def data_transitions(style: str, dt: float) -> np.ndarray:
@@ -303,10 +331,10 @@ def phi_floors() -> np.ndarray:
 
 def style_score(name: str, records: dict, alive: np.ndarray, fell: np.ndarray, dt: float) -> dict:
     """two_sample_score of the policy's transitions under style `name` against md.STYLE_CLIPS[name]."""
-    x_policy = style_transitions(records, alive, env_aow.AowEnv.STYLE_NAMES.index(name))
+    x_policy, robots = style_transitions(records, alive, env_aow.AowEnv.STYLE_NAMES.index(name))
     if len(x_policy) < 2:
         return {"auc": float("nan"), "nn_distance": float("nan"), "transitions": len(x_policy)}
-    return two_sample_score(x_policy, data_transitions(name, dt), phi_floors())
+    return two_sample_score(x_policy, data_transitions(name, dt), phi_floors(), robots=robots)
 
 
 def json_safe(x):
@@ -523,7 +551,8 @@ def format_eval(table: dict) -> str:
               for skill, values in table.items() if isinstance(values, dict) and skill != "style"]
     for name, v in table.get("style", {}).items():     # 0.5: moves like its data
         gaps = ", ".join(f"{col} {gap}" for col, gap in v.get("largest_gaps", []))
-        lines.append(f"  {'style ' + name:22s} auc {v['auc']:.3f}, nn_distance {v['nn_distance']:.3f}, "
+        ci = " ({:.3f}-{:.3f})".format(*v["nn_ci"]) if "nn_ci" in v else ""
+        lines.append(f"  {'style ' + name:22s} auc {v['auc']:.3f}, nn_distance {v['nn_distance']:.3f}{ci}, "
                      f"{v['transitions']} transitions; largest gaps: {gaps}")
     return "\n".join(lines)
 

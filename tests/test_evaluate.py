@@ -192,6 +192,47 @@ def test_style_score_tells_apart_only_what_differs_above_the_floors():
     assert evaluate.two_sample_score(jitter, still, floors=floors)["auc"] < 0.6
 
 
+def test_nn_interval_by_hand():
+    # every robot at 0.8: every draw averages 0.8
+    assert evaluate.nn_interval([[0.8, 10]] * 5) == pytest.approx((0.8, 0.8))
+    # robot A at 1.0 over 3 transitions, B at 3.0 over 1; a draw of two robots is AA (p 1/4):
+    # 1.0, AB (1/2): (3 * 1 + 3) / 4 = 1.5, BB (1/4): 3.0 -> the 2.5 / 97.5 percentiles 1 and 3
+    draws = evaluate.nn_resampled([[1.0, 3], [3.0, 1]], np.random.default_rng(0), 400)
+    assert set(np.round(draws, 9)) == {1.0, 1.5, 3.0} and abs((draws == 1.5).mean() - 0.5) < 0.1
+    assert evaluate.nn_interval([[1.0, 3], [3.0, 1]]) == pytest.approx((1.0, 3.0))
+    # the ratio of a policy at 0.6 everywhere to one at 1.2 everywhere: 0.5
+    assert evaluate.nn_interval([[0.6, 4]] * 3, [[1.2, 7]] * 6) == pytest.approx((0.5, 0.5))
+
+
+def test_nn_interval_is_as_wide_as_the_normal_theory_says():
+    # 32 robots of 50 transitions, robot means ~ N(1, 0.1^2): the mean's 95 % interval is about
+    # +-1.96 s / sqrt(32) (s the robots' spread, population form as the bootstrap draws it)
+    m = np.random.default_rng(1).normal(1.0, 0.1, 32)
+    lo, hi = evaluate.nn_interval([[v, 50] for v in m])
+    half = 1.96 * m.std() / np.sqrt(32)
+    assert lo < m.mean() < hi and abs((hi - lo) / (2 * half) - 1) < 0.1, (lo, hi, half)
+
+
+def test_style_score_per_robot_adds_up_to_the_distance():
+    rng = np.random.default_rng(0)
+    floors = np.full(100, 1e-9)
+    data = rng.normal(size=(2000, 100))
+    policy = rng.normal(size=(2000, 100))
+    robots = np.repeat(np.arange(4), 500)                             # robots 0-3, 500 each
+    policy[robots >= 2] += 1.0                                        # robots 2 and 3 moved off the data
+    s = evaluate.two_sample_score(policy, data, floors=floors, robots=robots)
+    m, c = np.array(s["nn_by_robot"]).T
+    assert c.sum() == s["transitions"] and (m * c).sum() / c.sum() == pytest.approx(s["nn_distance"])
+    assert max(m[:2]) < min(m[2:]) and s["nn_ci"][0] <= s["nn_distance"] <= s["nn_ci"][1]
+    assert "nn_ci" not in evaluate.two_sample_score(policy, data, floors=floors)
+    # style_transitions: robot 1's steps under style 2 while alive, robot 0's under style 0
+    T, N, P = 3, 2, evaluate.md.PHI_DIM
+    records = {"style": np.array([[0, 2], [0, 2], [2, 2]]), "phi": np.zeros((T, N, P)), "phi_next": np.zeros((T, N, P))}
+    alive = np.array([[True, True], [True, False], [True, False]])
+    x, who = evaluate.style_transitions(records, alive, 2)
+    assert x.shape == (2, 2 * P) and who.tolist() == [1, 0]          # (t0, robot 1), (t2, robot 0)
+
+
 def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     import json
     config = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())["config"]
