@@ -307,11 +307,15 @@ def nn_interval(by_robot: list, other: list = None, resamples: int = 2000, seed:
     return tuple(float(v) for v in np.percentile(x, [2.5, 97.5]))
 
 
-def style_transitions(records: dict, alive: np.ndarray, style: int) -> tuple:
-    """The policy's transitions (phi(s), phi(s')) while its selector was `style`, and the robot
-    of each. (n, 2 P), (n,)"""
+def style_transitions(records: dict, alive: np.ndarray, style: int) -> np.ndarray:
+    """The policy's transitions (phi(s), phi(s')) while its selector was `style`. (n, 2 P)"""
     mask = alive & (records["style"] == style)                                      # (T, N)
-    return (np.concatenate([records["phi"][mask], records["phi_next"][mask]], 1), np.nonzero(mask)[1])
+    return np.concatenate([records["phi"][mask], records["phi_next"][mask]], 1)
+
+
+def style_robots(records: dict, alive: np.ndarray, style: int) -> np.ndarray:
+    """The robot of each of style_transitions' rows. (n,)"""
+    return np.nonzero(alive & (records["style"] == style))[1]
 
 
 def data_transitions(style: str, dt: float) -> np.ndarray:
@@ -331,10 +335,12 @@ def phi_floors() -> np.ndarray:
 
 def style_score(name: str, records: dict, alive: np.ndarray, fell: np.ndarray, dt: float) -> dict:
     """two_sample_score of the policy's transitions under style `name` against md.STYLE_CLIPS[name]."""
-    x_policy, robots = style_transitions(records, alive, env_aow.AowEnv.STYLE_NAMES.index(name))
+    style = env_aow.AowEnv.STYLE_NAMES.index(name)
+    x_policy = style_transitions(records, alive, style)
     if len(x_policy) < 2:
         return {"auc": float("nan"), "nn_distance": float("nan"), "transitions": len(x_policy)}
-    return two_sample_score(x_policy, data_transitions(name, dt), phi_floors(), robots=robots)
+    return two_sample_score(x_policy, data_transitions(name, dt), phi_floors(),
+                            robots=style_robots(records, alive, style))
 
 
 def json_safe(x):

@@ -225,11 +225,11 @@ def test_style_score_per_robot_adds_up_to_the_distance():
     assert c.sum() == s["transitions"] and (m * c).sum() / c.sum() == pytest.approx(s["nn_distance"])
     assert max(m[:2]) < min(m[2:]) and s["nn_ci"][0] <= s["nn_distance"] <= s["nn_ci"][1]
     assert "nn_ci" not in evaluate.two_sample_score(policy, data, floors=floors)
-    # style_transitions: robot 1's steps under style 2 while alive, robot 0's under style 0
+    # style_robots: robot 1's steps under style 2 while alive, robot 0's under style 0
     T, N, P = 3, 2, evaluate.md.PHI_DIM
     records = {"style": np.array([[0, 2], [0, 2], [2, 2]]), "phi": np.zeros((T, N, P)), "phi_next": np.zeros((T, N, P))}
     alive = np.array([[True, True], [True, False], [True, False]])
-    x, who = evaluate.style_transitions(records, alive, 2)
+    x, who = evaluate.style_transitions(records, alive, 2), evaluate.style_robots(records, alive, 2)
     assert x.shape == (2, 2 * P) and who.tolist() == [1, 0]          # (t0, robot 1), (t2, robot 0)
 
 
