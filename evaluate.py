@@ -548,6 +548,42 @@ def format_robustness(rows: dict) -> str:
     return "\n".join(lines)
 
 
+TWIN_RATIO = 0.6       # README's style target: at most this share of the data-free twin's distance
+
+
+def style_against_twin(student_path: Path, twin_path: Path) -> dict:
+    """Per style scored in both eval.json files: the student's nearest-clip distance as a share
+    of its data-free twin's (with the 95 % interval over both policies' robots where both carry
+    nn_by_robot), both AUCs, and whether README's target holds (share <= TWIN_RATIO, AUC lower)."""
+    tables = []
+    for path in (student_path, twin_path):
+        table = read_eval(Path(path)) if Path(path).is_file() else None
+        if not table or not isinstance(table.get("style"), dict):
+            raise EvalError(f"{path}: not an eval.json with a style table (evaluate.py eval writes one)")
+        tables.append(table["style"])
+    rows = {}
+    for name in (n for n in tables[0] if n in tables[1]):
+        s, t = tables[0][name], tables[1][name]
+        row = {"distance": s["nn_distance"], "twin_distance": t["nn_distance"],
+               "share": s["nn_distance"] / t["nn_distance"], "auc": s["auc"], "twin_auc": t["auc"]}
+        if "nn_by_robot" in s and "nn_by_robot" in t:
+            row["share_ci"] = list(nn_interval(s["nn_by_robot"], t["nn_by_robot"]))
+        row["met"] = bool(row["share"] <= TWIN_RATIO and row["auc"] < row["twin_auc"])
+        rows[name] = row
+    if not rows:
+        raise EvalError(f"{student_path} and {twin_path} score no style in common")
+    return rows
+
+
+def format_twin(rows: dict) -> str:
+    lines = [f"style: distance / twin's = share (95 % over robots); AUC / twin's; target share <= {TWIN_RATIO}, AUC lower"]
+    for name, r in rows.items():
+        ci = " ({:.2f}-{:.2f})".format(*r["share_ci"]) if "share_ci" in r else ""
+        lines.append(f"  {name:5s} {r['distance']:.3f} / {r['twin_distance']:.3f} = {r['share']:.2f}{ci}; "
+                     f"AUC {r['auc']:.3f} / {r['twin_auc']:.3f}; {'met' if r['met'] else 'missed'}")
+    return "\n".join(lines)
+
+
 def format_eval(table: dict) -> str:
     lines = [f"evaluation of {table['checkpoint']} (iteration {table['iteration']}, "
              f"{table['robots']} robots per skill, fixed seed"
@@ -891,6 +927,10 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("compare", help="the discriminators' curves (disc/*) of several runs overlaid -> a png")
     c.add_argument("run_dirs", nargs="+", type=Path, help="run folders holding metrics.csv")
     c.add_argument("--out", type=Path, required=True, help="the png to write")
+    t = sub.add_parser("twin", help="a policy's style scores against its data-free twin's: the distance "
+                       "share with its interval, the AUCs, the style target")
+    t.add_argument("eval_json", type=Path, help="the policy's eval.json")
+    t.add_argument("twin_json", type=Path, help="the eval.json of the same seed trained without that style's data")
     for command in (e, r, w, p, x):
         command.add_argument("--run-name", default="paper")
         command.add_argument("--checkpoint", default=None, help="a checkpoint.pt or a shipped policy.pt "
@@ -904,6 +944,8 @@ def run_command(args) -> str:
     """Does what args asks. -> what to print"""
     if args.command == "compare":
         return f"wrote {compare_disc(args.run_dirs, args.out)}"
+    if args.command == "twin":
+        return format_twin(style_against_twin(args.eval_json, args.twin_json))
     run_dir = Path(args.runs_dir) / args.run_name
     path = policy_of(run_dir, args.checkpoint)
     out = None if path.name == "checkpoint.pt" else run_dir       # eval.json beside a shipped policy

@@ -233,6 +233,26 @@ def test_style_score_per_robot_adds_up_to_the_distance():
     assert x.shape == (2, 2 * P) and who.tolist() == [1, 0]          # (t0, robot 1), (t2, robot 0)
 
 
+def test_twin_share_and_target_by_hand(tmp_path, capsys):
+    import json
+    def table(walk, duck, auc):          # every robot at the given distance, 10 transitions each
+        return {"style": {"walk": {"nn_distance": walk, "auc": auc, "nn_by_robot": [[walk, 10]] * 4},
+                          "duck": {"nn_distance": duck, "auc": 1.0}}}
+    student, twin, stale = tmp_path / "s.json", tmp_path / "t.json", tmp_path / "old.json"
+    student.write_text(json.dumps(table(0.5, 1.2, 0.9)))
+    twin.write_text(json.dumps(table(1.0, 1.0, 1.0)))
+    stale.write_text(json.dumps({"walk": {}}))                           # an eval.json of before the style rows
+    rows = evaluate.style_against_twin(student, twin)
+    # walk: 0.5 / 1.0 = 0.5 <= 0.6 and AUC 0.9 < 1.0: met, the interval a point (every robot alike)
+    assert rows["walk"]["share"] == 0.5 and rows["walk"]["share_ci"] == pytest.approx([0.5, 0.5]) and rows["walk"]["met"]
+    # duck: 1.2 / 1.0 = 1.2, AUC 1.0 not below 1.0: missed; no per-robot rows, no interval
+    assert rows["duck"]["share"] == pytest.approx(1.2) and not rows["duck"]["met"] and "share_ci" not in rows["duck"]
+    assert evaluate.main(["twin", str(student), str(twin)]) == 0 and "0.50 (0.50-0.50)" in capsys.readouterr().out
+    for bad in (tmp_path / "missing.json", stale):
+        assert evaluate.main(["twin", str(bad), str(twin)]) == 2
+        assert f"{bad}: not an eval.json with a style table" in capsys.readouterr().err
+
+
 def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     import json
     config = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())["config"]
