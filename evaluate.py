@@ -282,17 +282,17 @@ def two_sample_score(x_policy: np.ndarray, x_data: np.ndarray, floors: np.ndarra
     out = {"auc": score, "nn_distance": float(nearest.mean() / math.sqrt(z_p.shape[1])), "transitions": int(n),
            "largest_gaps": [[names[i], round(float(gap[i]), 3)] for i in np.argsort(-gap)[:3]]}
     if robots is not None:
-        _, which, counts = np.unique(robots[kept], return_inverse=True, return_counts=True)
+        ids, which, counts = np.unique(robots[kept], return_inverse=True, return_counts=True)
         per = np.bincount(which, nearest.numpy() / math.sqrt(z_p.shape[1])) / counts
-        out["nn_by_robot"] = [[float(m), int(c)] for m, c in zip(per, counts)]
+        out["nn_by_robot"] = [[int(r), float(m), int(c)] for r, m, c in zip(ids, per, counts)]
         out["nn_ci"] = list(nn_interval(out["nn_by_robot"]))
     return out
 
 
 def nn_resampled(by_robot: list, rng, resamples: int) -> np.ndarray:
     """The mean distance of each of `resamples` draws of as many robots, with replacement,
-    from by_robot [[mean distance, transitions], ...]: a robot counts by its transitions."""
-    m, c = np.asarray(by_robot, dtype=float).T                                     # (R,), (R,)
+    from by_robot [[robot, mean distance, transitions], ...]: a robot counts by its transitions."""
+    _, m, c = np.asarray(by_robot, dtype=float).T                                  # (R,) each
     draws = rng.multinomial(len(m), np.full(len(m), 1.0 / len(m)), size=resamples)  # (B, R)
     return (draws @ (m * c)) / (draws @ c)
 

@@ -194,21 +194,21 @@ def test_style_score_tells_apart_only_what_differs_above_the_floors():
 
 def test_nn_interval_by_hand():
     # every robot at 0.8: every draw averages 0.8
-    assert evaluate.nn_interval([[0.8, 10]] * 5) == pytest.approx((0.8, 0.8))
+    assert evaluate.nn_interval([[r, 0.8, 10] for r in range(5)]) == pytest.approx((0.8, 0.8))
     # robot A at 1.0 over 3 transitions, B at 3.0 over 1; a draw of two robots is AA (p 1/4):
     # 1.0, AB (1/2): (3 * 1 + 3) / 4 = 1.5, BB (1/4): 3.0 -> the 2.5 / 97.5 percentiles 1 and 3
-    draws = evaluate.nn_resampled([[1.0, 3], [3.0, 1]], np.random.default_rng(0), 400)
+    draws = evaluate.nn_resampled([[0, 1.0, 3], [1, 3.0, 1]], np.random.default_rng(0), 400)
     assert set(np.round(draws, 9)) == {1.0, 1.5, 3.0} and abs((draws == 1.5).mean() - 0.5) < 0.1
-    assert evaluate.nn_interval([[1.0, 3], [3.0, 1]]) == pytest.approx((1.0, 3.0))
+    assert evaluate.nn_interval([[0, 1.0, 3], [1, 3.0, 1]]) == pytest.approx((1.0, 3.0))
     # the ratio of a policy at 0.6 everywhere to one at 1.2 everywhere: 0.5
-    assert evaluate.nn_interval([[0.6, 4]] * 3, [[1.2, 7]] * 6) == pytest.approx((0.5, 0.5))
+    assert evaluate.nn_interval([[r, 0.6, 4] for r in range(3)], [[r, 1.2, 7] for r in range(6)]) == pytest.approx((0.5, 0.5))
 
 
 def test_nn_interval_is_as_wide_as_the_normal_theory_says():
     # 32 robots of 50 transitions, robot means ~ N(1, 0.1^2): the mean's 95 % interval is about
     # +-1.96 s / sqrt(32) (s the robots' spread, population form as the bootstrap draws it)
     m = np.random.default_rng(1).normal(1.0, 0.1, 32)
-    lo, hi = evaluate.nn_interval([[v, 50] for v in m])
+    lo, hi = evaluate.nn_interval([[r, v, 50] for r, v in enumerate(m)])
     half = 1.96 * m.std() / np.sqrt(32)
     assert lo < m.mean() < hi and abs((hi - lo) / (2 * half) - 1) < 0.1, (lo, hi, half)
 
@@ -221,9 +221,9 @@ def test_style_score_per_robot_adds_up_to_the_distance():
     robots = np.repeat(np.arange(4), 500)                             # robots 0-3, 500 each
     policy[robots >= 2] += 1.0                                        # robots 2 and 3 moved off the data
     s = evaluate.two_sample_score(policy, data, floors=floors, robots=robots)
-    m, c = np.array(s["nn_by_robot"]).T
+    who, m, c = np.array(s["nn_by_robot"]).T
     assert c.sum() == s["transitions"] and (m * c).sum() / c.sum() == pytest.approx(s["nn_distance"])
-    assert max(m[:2]) < min(m[2:]) and s["nn_ci"][0] <= s["nn_distance"] <= s["nn_ci"][1]
+    assert who.tolist() == [0, 1, 2, 3] and max(m[:2]) < min(m[2:]) and s["nn_ci"][0] <= s["nn_distance"] <= s["nn_ci"][1]
     assert "nn_ci" not in evaluate.two_sample_score(policy, data, floors=floors)
     # style_robots: robot 1's steps under style 2 while alive, robot 0's under style 0
     T, N, P = 3, 2, evaluate.md.PHI_DIM
@@ -236,7 +236,7 @@ def test_style_score_per_robot_adds_up_to_the_distance():
 def test_twin_share_and_target_by_hand(tmp_path, capsys):
     import json
     def table(walk, duck, auc):          # every robot at the given distance, 10 transitions each
-        return {"style": {"walk": {"nn_distance": walk, "auc": auc, "nn_by_robot": [[walk, 10]] * 4},
+        return {"style": {"walk": {"nn_distance": walk, "auc": auc, "nn_by_robot": [[r, walk, 10] for r in range(4)]},
                           "duck": {"nn_distance": duck, "auc": 1.0}}}
     student, twin, stale = tmp_path / "s.json", tmp_path / "t.json", tmp_path / "old.json"
     student.write_text(json.dumps(table(0.5, 1.2, 0.9)))
