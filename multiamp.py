@@ -215,7 +215,8 @@ def checked_value(key: str, value, current):
     value = tuple(value) if isinstance(value, list) else value
     kind = tuple if isinstance(current, (tuple, list)) else type(current)
     if current is not None and type(value) is not kind:        # type(): True is no int here
-        raise ConfigError(f"{key}={value!r}: expected a {kind.__name__} like {current!r}")
+        like = f"JSON list like {json.dumps(list(current))}" if kind is tuple else f"{kind.__name__} like {current!r}"
+        raise ConfigError(f"{key}={value!r}: expected a {like}")
     return value
 
 

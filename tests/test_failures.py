@@ -37,7 +37,7 @@ def error_lines(stderr: str) -> list:
 # ---- inputs: refused with one line, exit status 2, before runs/<name>/ exists ----
 @pytest.mark.parametrize("args, message", [
     (["--set", "ppo.learning_rate=abc"], "ppo.learning_rate='abc': expected a float"),
-    (["--set", "task_weights=[1,"], "task_weights='[1,': expected a tuple"),   # malformed JSON
+    (["--set", "task_weights=[1,"], "task_weights='[1,': expected a JSON list like [1.0, 1.0, 5.0]"),   # malformed JSON
     (["--set", "ppo.num_minibatches=0"], "ppo.num_minibatches=0: must be >= 1"),
     (["--set", "ppo.num_steps=0"], "ppo.num_steps=0: must be >= 1"),
     (["--set", "ppo.learning_rate=-1"], "ppo.learning_rate=-1.0: must be > 0"),

@@ -8,6 +8,7 @@ other, the discriminators, the routing into B^i, the style reward and PPO work t
 import csv
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -196,10 +197,10 @@ def test_set_overrides_nested_fields_and_names_unknown_keys():
 
 @pytest.mark.parametrize("item, message", [
     ("ppo.learning_rate=abc", "expected a float"), ("iterations=1.5", "expected a int"),
-    ("env.table_terminates=1", "expected a bool"), ("ppo.actor_hidden=64", "expected a tuple"),
+    ("env.table_terminates=1", "expected a bool"), ("ppo.actor_hidden=64", "expected a JSON list like [32, 32]"),
     ("iterations=0", ">= 1"), ("device=tpu", "not a torch device")])
 def test_a_setting_of_the_wrong_type_or_range_is_refused_before_training(item, message):
-    with pytest.raises(multiamp.ConfigError, match=message):
+    with pytest.raises(multiamp.ConfigError, match=re.escape(message)):
         multiamp.build_config("smoke", sets=[item])
 
 
