@@ -557,8 +557,8 @@ def style_against_twin(student_path: Path, twin_path: Path) -> dict:
     nn_by_robot), both AUCs, and whether README's target holds (share <= TWIN_RATIO, AUC lower)."""
     tables = []
     for path in (student_path, twin_path):
-        table = read_eval(Path(path)) if Path(path).is_file() else None
-        if not table or not isinstance(table.get("style"), dict):
+        table = read_eval(Path(path))                                  # {} for a missing file
+        if not isinstance(table.get("style"), dict):
             raise EvalError(f"{path}: not an eval.json with a style table (evaluate.py eval writes one)")
         tables.append(table["style"])
     rows = {}
