@@ -431,13 +431,13 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
 
 
 def write_eval(out: Path, table: dict) -> None:
-    """table -> out (strict JSON), saying so when it replaces a file; a robustness table of the
-    same checkpoint and iteration stays in it."""
+    """table -> out (strict JSON), saying so when it replaces a file; the robustness tables of
+    the same checkpoint and iteration stay in it."""
     old = read_eval(out)
     if out.is_file():
         print(f"evaluate: overwriting {out}", file=sys.stderr)
-    if same_policy(old, table) and "robustness" in old:
-        table = {**table, "robustness": table.get("robustness", old["robustness"])}
+    if same_policy(old, table):
+        table = {**{k: v for k, v in old.items() if k.startswith("robustness")}, **table}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(json_safe(table), indent=2, allow_nan=False))
 
@@ -476,12 +476,35 @@ ROBUSTNESS = {                           # condition -> env overrides, one distu
 }
 
 
-def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path = None) -> dict:
+# the robot's side of a run's env: its leg drives and the joint-velocity limits that end an
+# episode; `robustness --robot-of PRESET` puts a policy on that preset's robot instead of its
+# own, so that policies trained on different robots meet the same conditions
+ROBOT_KEYS = ("actuator_model", "actuator_tau_s", "actuator_latency_steps", "actuator_saturation_nm",
+              "actuator_speed_rad_s", "leg_speed_cap", "joint_vel_termination", "leg_vel_limit",
+              "wheel_vel_limit", "vel_limit_steps")
+
+
+def robot_of(preset: str) -> dict:
+    """The ROBOT_KEYS settings of a multiamp preset."""
+    import multiamp                                    # here, not above: multiamp imports this file
+    try:
+        cfg, _ = multiamp.build_config(preset)
+    except multiamp.ConfigError as err:
+        raise EvalError(f"--robot-of: {err}") from None
+    env = {**multiamp.env_defaults(), **cfg.env}
+    return {key: env[key] for key in ROBOT_KEYS}
+
+
+def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path = None,
+               robot: str = None) -> dict:
     """Each trained skill's success (the walk: its error and falls) under each ROBUSTNESS
-    condition -> eval.json's "robustness" (beside path, or in out_dir)."""
+    condition -> eval.json's "robustness" (beside path, or in out_dir); with robot (a preset)
+    on that preset's robot (robot_of), into "robustness_on_<robot>"."""
     if episodes < 1:
         raise EvalError(f"--robots {episodes}: evaluate at least one robot per skill and condition")
     act, config, iteration = load_policy(path)
+    if robot is not None:
+        config = {**config, "env": {**config["env"], **robot_of(robot)}}
     weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
     rows = {}
     for condition, overrides in ROBUSTNESS.items():
@@ -504,9 +527,10 @@ def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path 
     out = Path(out_dir or Path(path).parent) / "eval.json"
     old = read_eval(out)
     table = {"checkpoint": str(path), "iteration": iteration}
-    table = {**(old if same_policy(old, table) else {}), **table, "robustness": {"robots": episodes, **rows}}
-    write_eval(out, table)
-    return table["robustness"]
+    key = "robustness" if robot is None else f"robustness_on_{robot}"
+    rows = {"robots": episodes, **({} if robot is None else {"robot_of": robot}), **rows}
+    write_eval(out, {**(old if same_policy(old, table) else {}), **table, key: rows})
+    return rows
 
 
 # how a walk command is carried out: the base's speed and yaw rate, the hip ab/adduction
@@ -541,7 +565,9 @@ def format_gait(rows: dict, robots: int, settle_s: float = 2.0) -> str:
 
 def format_robustness(rows: dict) -> str:
     columns = list(next(v for v in rows.values() if isinstance(v, dict)))
-    lines = [f"robustness ({rows['robots']} robots per skill and condition): success rates, the walk's error",
+    robot = f"{rows['robot_of']}'s robot" if "robot_of" in rows else "the robot it was trained on"
+    lines = [f"robustness ({rows['robots']} robots per skill and condition, on {robot}): success rates, "
+             "the walk's error",
              f"  {'condition':16s} " + " ".join(f"{c:>14s}" for c in columns)]
     lines += [f"  {name:16s} " + " ".join(f"{row[c]:14.3f}" if c in row else f"{'-':>14s}" for c in columns)
               for name, row in rows.items() if isinstance(row, dict)]
@@ -912,6 +938,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "model, friction and payload changes, the walk on terrain levels -> eval.json's "
                        "robustness table")
     r.add_argument("--robots", type=int, default=16, help="robots per skill and condition")
+    r.add_argument("--robot-of", default=None, metavar="PRESET", help="on this preset's leg drives and "
+                   "joint-velocity limits instead of the policy's own (paper: ideal drives, no limit; robust)")
     w = sub.add_parser("walk", help="the walk under fixed commands: speed, yaw rate, hip ab/adduction and "
                        "wheel speeds per command (how it turns)")
     w.add_argument("--robots", type=int, default=4, help="robots per command")
@@ -953,7 +981,7 @@ def run_command(args) -> str:
         return format_eval(evaluate(path, episodes=args.robots, out_dir=out, action_noise=args.action_noise,
                                     noise_on=args.noise_on))
     if args.command == "robustness":
-        return format_robustness(robustness(path, episodes=args.robots, out_dir=out))
+        return format_robustness(robustness(path, episodes=args.robots, out_dir=out, robot=args.robot_of))
     if args.command == "walk":
         commands = [parse_command(c) for c in args.cmd or ("0.8,0", "0.8,0.8", "0.8,-0.8", "0,0.8")]
         return format_gait(walk_gait(path, commands, robots=args.robots), args.robots)

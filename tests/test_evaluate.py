@@ -301,6 +301,34 @@ def test_robustness_table_joins_the_skills_table_of_the_same_policy(tmp_path, mo
     assert "robustness" not in json.loads((tmp_path / "eval.json").read_text())
 
 
+def test_robustness_on_another_presets_robot(tmp_path, monkeypatch):
+    import json
+    # the presets' data: robust's drive has Isaac Lab's curve (120 Nm) and ends an episode
+    # past 1.5 x 7.5 = 11.25 rad/s at a leg for 2 steps; paper's drives are ideal, no limit
+    robust, paper = evaluate.robot_of("robust"), evaluate.robot_of("paper")
+    assert robust["actuator_model"] and robust["actuator_saturation_nm"] == 120.0
+    assert robust["joint_vel_termination"] and robust["leg_vel_limit"] == 11.25 and robust["vel_limit_steps"] == 2
+    assert not (paper["actuator_model"] or paper["joint_vel_termination"]) and paper["actuator_saturation_nm"] == 0
+    with pytest.raises(evaluate.EvalError, match="--robot-of: unknown preset 'robot'"):
+        evaluate.robot_of("robot")
+    policy, seen, real = ROOT / "policies" / "paper" / "policy.pt", [], evaluate.skill_episodes
+
+    def recording(act, config, task, *args, **kwargs):          # the robot each skill runs on
+        seen.append(vars(evaluate.env_config(config, num_envs=1)))
+        return real(act, config, task, *args, **kwargs)
+    monkeypatch.setattr(evaluate, "skill_episodes", recording)
+    monkeypatch.setattr(evaluate, "ROBUSTNESS", {"nominal": {}})
+    (tmp_path / "eval.json").write_text(json.dumps({"checkpoint": str(policy), "iteration": 1400,
+                                                    "robustness": {"robots": 3}}))
+    rows = evaluate.robustness(policy, episodes=1, out_dir=tmp_path, robot="robust")
+    assert len(seen) == 3 and all({k: cfg[k] for k in robust} == robust for cfg in seen)   # walk, duck, stand-up
+    table = json.loads((tmp_path / "eval.json").read_text())
+    assert table["robustness"] == {"robots": 3}                        # its own robot's table stays
+    assert table["robustness_on_robust"] == evaluate.json_safe(rows) and rows["robot_of"] == "robust"
+    assert set(rows["nominal"]) == {"walk_error_m_s", "walk_falls", "duck", "standup", "sitdown"}
+    assert "on robust's robot" in evaluate.format_robustness(rows)
+
+
 def test_viewer_keys_switch_the_skill_and_step_the_command_within_its_range():
     import pybullet as pb
     import env_aow
