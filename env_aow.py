@@ -141,6 +141,8 @@ class EnvConfig:
     nav_yaw: tuple = (-0.5, 0.5)            # (chosen here)
     sit_time_s: tuple = (5.0, 7.0)          # sit command time in a stand-up episode (here)
     sit_buffer_s: float = 1.0               # paper Sec. III-B "predefined time" (chosen)
+    sit_buffer_from: int = 0                # curriculum: from this iteration on (0: never) ...
+    sit_buffer_late_s: float = 1.0          # ... the buffer is this long instead
     walk_prefix_s: tuple = (0.0, 0.0)       # duck/stand-up episodes may start walking (off)
     walk_prefix_vx: float = 0.5             # forward command while walking the prefix
     table_clearance: float = 0.62           # duck table underside, chosen below the trunk top (0.73 m)
@@ -279,8 +281,10 @@ def check_config(cfg: EnvConfig) -> None:
                      (cfg.num_envs < (w > 0).sum(), "num_envs is below the number of weighted tasks"),
                      (not 0 <= cfg.num_workers <= cfg.num_envs, "num_workers must be in [0, num_envs]"),
                      (w.shape == (NUM_TASKS,) and w[TASK_STANDUP] > 0 and cfg.walk_prefix_s[1]
-                      + cfg.sit_time_s[1] + cfg.sit_buffer_s >= cfg.episode_s,
+                      + cfg.sit_time_s[1] + max(cfg.sit_buffer_s, cfg.sit_buffer_late_s) >= cfg.episode_s,
                       "walk prefix + sit time + buffer >= episode_s"),
+                     (cfg.sit_buffer_s < 0 or cfg.sit_buffer_late_s < 0 or cfg.sit_buffer_from < 0,
+                      "sit_buffer_s and sit_buffer_late_s must be >= 0, sit_buffer_from >= 0"),
                      (set(cfg.weights) != set(TERMS), f"weights must name exactly the terms {TERMS}"),
                      (cfg.leg_speed_cap < 0, "leg_speed_cap must be >= 0 (0: Bullet's own 100 rad/s)"),
                      (cfg.hop_limit_m < 0, "hop_limit_m must be >= 0 (0: off)"),
@@ -1013,6 +1017,10 @@ class World:
         """The joint-velocity termination at factor x the limits (the curriculum, AowEnv)."""
         self.vel_factor = float(factor)
 
+    def set_sit_buffer(self, seconds):
+        """The zero-task-reward time after the sit command (the curriculum, AowEnv)."""
+        self.sit_buffer_steps = int(round(float(seconds) / self.dt))
+
     def set_drive_share(self, share):
         """New episodes take the drive model with probability share (the curriculum, AowEnv)."""
         self.drive_share = float(share)
@@ -1279,8 +1287,9 @@ class AowEnv:
         (an env never told runs with them in full). The joint-velocity termination: none before
         vel_limit_from, then the limits x a factor falling linearly from vel_limit_start to 1 at
         vel_limit_iters. The drive model: in no new episode before actuator_from, then in a
-        share rising linearly to all at actuator_iters. With terrain, the walk robots' mean tile
-        level too. -> what to log: {} with none of these configured"""
+        share rising linearly to all at actuator_iters. The sit buffer: sit_buffer_late_s from
+        sit_buffer_from on. With terrain, the walk robots' mean tile level too. -> what to log:
+        {} with none of these configured"""
         cfg, out, worlds = self.cfg, {}, len(self.robots_of_world)
         if cfg.joint_vel_termination and cfg.vel_limit_iters > 0:
             done = ramp(iteration, cfg.vel_limit_from, cfg.vel_limit_iters)
@@ -1292,6 +1301,10 @@ class AowEnv:
             share = ramp(iteration, cfg.actuator_from, cfg.actuator_iters)
             self._call("set_drive_share", [(share,)] * worlds)
             out["env/drive_share"] = share
+        if cfg.sit_buffer_from > 0:
+            buffer_s = cfg.sit_buffer_late_s if iteration >= cfg.sit_buffer_from else cfg.sit_buffer_s
+            self._call("set_sit_buffer", [(buffer_s,)] * worlds)
+            out["env/sit_buffer_s"] = buffer_s
         if cfg.terrain:                          # the terrain curriculum's state, for the log
             levels = np.concatenate(self._call("terrain_levels"))
             out["env/terrain_level"] = float(levels.mean()) if len(levels) else 0.0

@@ -334,6 +334,23 @@ def test_sit_buffer_gives_zero_task_reward_and_switches_the_style():
     env.close()
 
 
+def test_sit_buffer_curriculum_shortens_it_from_its_iteration():
+    env = make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_s=0.3, sit_buffer_from=50,
+               sit_buffer_late_s=0.1, episode_s=2.0)
+    # the sit command at step 10; zero task reward for 0.3 / 0.02 = 15 steps before iteration
+    # 50, for 0.1 / 0.02 = 5 from 50 on
+    for it, buffer_s, zero_steps in ((0, 0.3, 15), (49, 0.3, 15), (50, 0.1, 5), (900, 0.1, 5)):
+        assert env.update_curriculum(it) == {"env/sit_buffer_s": buffer_s}
+        env.reset()
+        rew = [env.step(zeros(env))[1][0].item() for _ in range(30)]
+        assert rew[10:10 + zero_steps] == [0.0] * zero_steps and rew[10 + zero_steps] != 0, it
+    env.close()
+    with pytest.raises(ValueError, match="sit_buffer_late_s must be >= 0"):
+        make(n=1, weights=(0, 0, 1), sit_buffer_late_s=-0.5)
+    with pytest.raises(ValueError, match="buffer >= episode_s"):              # 0.2 + 1.9 >= 2.0
+        make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_late_s=1.9, episode_s=2.0)
+
+
 def test_time_outs_and_phi_next_before_the_reset():
     env = make(n=2, weights=(1, 0, 0), episode_s=0.2)              # 10 steps
     env.reset()
