@@ -136,6 +136,8 @@ PRESETS = {
         "env.vel_limit_start": (2.5, "loose first (28 rad/s): the full limit ends most random-action steps"),
         "env.vel_limit_iters": (1200, "at the limits for the last 200 iterations"),
         "env.sit_dof_vel_legs_only": (True, "Table II: r_dof_vel without the wheels"),
+        "env.sit_buffer_from": (1200, "D27: once the limits are full, Table II's terms see the touchdown"),
+        "env.sit_buffer_late_s": (0.5, "D27: the touchdown comes 0.5-0.7 s after the sit command"),
         "env.randomize_friction": (True, "legged_gym's domain randomisation"),
         "env.randomize_payload": (True, "legged_gym's domain randomisation"),
         "env.terrain": (True, "Sec. III-C: rough terrain, Rudin et al.'s curriculum (the walk)"),
