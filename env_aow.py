@@ -281,7 +281,8 @@ def check_config(cfg: EnvConfig) -> None:
                      (cfg.num_envs < (w > 0).sum(), "num_envs is below the number of weighted tasks"),
                      (not 0 <= cfg.num_workers <= cfg.num_envs, "num_workers must be in [0, num_envs]"),
                      (w.shape == (NUM_TASKS,) and w[TASK_STANDUP] > 0 and cfg.walk_prefix_s[1]
-                      + cfg.sit_time_s[1] + max(cfg.sit_buffer_s, cfg.sit_buffer_late_s) >= cfg.episode_s,
+                      + cfg.sit_time_s[1] + max(cfg.sit_buffer_s, cfg.sit_buffer_late_s * (cfg.sit_buffer_from > 0))
+                      >= cfg.episode_s,
                       "walk prefix + sit time + buffer >= episode_s"),
                      (cfg.sit_buffer_s < 0 or cfg.sit_buffer_late_s < 0 or cfg.sit_buffer_from < 0,
                       "sit_buffer_s and sit_buffer_late_s must be >= 0, sit_buffer_from >= 0"),

@@ -477,34 +477,38 @@ ROBUSTNESS = {                           # condition -> env overrides, one distu
 
 
 # the robot's side of a run's env: its leg drives and the joint-velocity limits that end an
-# episode; `robustness --robot-of PRESET` puts a policy on that preset's robot instead of its
-# own, so that policies trained on different robots meet the same conditions
+# episode; `robustness --robot-of FILE` puts a policy on the robot of another run (its
+# config.json, or a shipped policy.json), so that policies trained on different robots meet
+# the same conditions
 ROBOT_KEYS = ("actuator_model", "actuator_tau_s", "actuator_latency_steps", "actuator_saturation_nm",
               "actuator_speed_rad_s", "leg_speed_cap", "joint_vel_termination", "leg_vel_limit",
               "wheel_vel_limit", "vel_limit_steps")
 
 
-def robot_of(preset: str) -> dict:
-    """The ROBOT_KEYS settings of a multiamp preset."""
-    import multiamp                                    # here, not above: multiamp imports this file
+def robot_of(path: Path) -> tuple:
+    """A run's config.json or a policy.json -> (its preset's name, its ROBOT_KEYS settings;
+    EnvConfig's defaults for those it predates)."""
     try:
-        cfg, _ = multiamp.build_config(preset)
-    except multiamp.ConfigError as err:
-        raise EvalError(f"--robot-of: {err}") from None
-    env = {**multiamp.env_defaults(), **cfg.env}
-    return {key: env[key] for key in ROBOT_KEYS}
+        config = json.loads(Path(path).read_text())
+        config = config.get("config", config)                  # policy.json holds the run's config
+        env = {**vars(env_aow.EnvConfig()), **config["env"]}
+        return str(config["preset"]), {key: env[key] for key in ROBOT_KEYS}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
+        raise EvalError(f"--robot-of {path}: not a run's config.json or a policy.json ({err!r})") from None
 
 
 def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path = None,
-               robot: str = None) -> dict:
+               robot: Path = None) -> dict:
     """Each trained skill's success (the walk: its error and falls) under each ROBUSTNESS
-    condition -> eval.json's "robustness" (beside path, or in out_dir); with robot (a preset)
-    on that preset's robot (robot_of), into "robustness_on_<robot>"."""
+    condition -> eval.json's "robustness" (beside path, or in out_dir); with robot (a config.json
+    or policy.json) on that run's robot (robot_of), into "robustness_on_<its preset>"."""
     if episodes < 1:
         raise EvalError(f"--robots {episodes}: evaluate at least one robot per skill and condition")
     act, config, iteration = load_policy(path)
+    preset = None
     if robot is not None:
-        config = {**config, "env": {**config["env"], **robot_of(robot)}}
+        preset, settings = robot_of(robot)
+        config = {**config, "env": {**config["env"], **settings}}
     weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
     rows = {}
     for condition, overrides in ROBUSTNESS.items():
@@ -527,8 +531,8 @@ def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path 
     out = Path(out_dir or Path(path).parent) / "eval.json"
     old = read_eval(out)
     table = {"checkpoint": str(path), "iteration": iteration}
-    key = "robustness" if robot is None else f"robustness_on_{robot}"
-    rows = {"robots": episodes, **({} if robot is None else {"robot_of": robot}), **rows}
+    key = "robustness" if robot is None else f"robustness_on_{preset}"
+    rows = {"robots": episodes, **({} if robot is None else {"robot_of": preset, "robot_file": str(robot)}), **rows}
     write_eval(out, {**(old if same_policy(old, table) else {}), **table, key: rows})
     return rows
 
@@ -938,8 +942,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "model, friction and payload changes, the walk on terrain levels -> eval.json's "
                        "robustness table")
     r.add_argument("--robots", type=int, default=16, help="robots per skill and condition")
-    r.add_argument("--robot-of", default=None, metavar="PRESET", help="on this preset's leg drives and "
-                   "joint-velocity limits instead of the policy's own (paper: ideal drives, no limit; robust)")
+    r.add_argument("--robot-of", default=None, type=Path, metavar="FILE", help="on the leg drives and "
+                   "joint-velocity limits of this run (its config.json, or a policy.json) instead of the "
+                   "policy's own")
     w = sub.add_parser("walk", help="the walk under fixed commands: speed, yaw rate, hip ab/adduction and "
                        "wheel speeds per command (how it turns)")
     w.add_argument("--robots", type=int, default=4, help="robots per command")

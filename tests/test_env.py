@@ -348,7 +348,9 @@ def test_sit_buffer_curriculum_shortens_it_from_its_iteration():
     with pytest.raises(ValueError, match="sit_buffer_late_s must be >= 0"):
         make(n=1, weights=(0, 0, 1), sit_buffer_late_s=-0.5)
     with pytest.raises(ValueError, match="buffer >= episode_s"):              # 0.2 + 1.9 >= 2.0
-        make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_late_s=1.9, episode_s=2.0)
+        make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_from=10, sit_buffer_late_s=1.9,
+             episode_s=2.0)
+    make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_late_s=1.9, episode_s=2.0).close()  # never used
 
 
 def test_time_outs_and_phi_next_before_the_reset():

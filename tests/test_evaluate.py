@@ -301,16 +301,25 @@ def test_robustness_table_joins_the_skills_table_of_the_same_policy(tmp_path, mo
     assert "robustness" not in json.loads((tmp_path / "eval.json").read_text())
 
 
-def test_robustness_on_another_presets_robot(tmp_path, monkeypatch):
+def test_robustness_on_another_runs_robot(tmp_path, monkeypatch):
     import json
-    # the presets' data: robust's drive has Isaac Lab's curve (120 Nm) and ends an episode
-    # past 1.5 x 7.5 = 11.25 rad/s at a leg for 2 steps; paper's drives are ideal, no limit
-    robust, paper = evaluate.robot_of("robust"), evaluate.robot_of("paper")
-    assert robust["actuator_model"] and robust["actuator_saturation_nm"] == 120.0
-    assert robust["joint_vel_termination"] and robust["leg_vel_limit"] == 11.25 and robust["vel_limit_steps"] == 2
-    assert not (paper["actuator_model"] or paper["joint_vel_termination"]) and paper["actuator_saturation_nm"] == 0
-    with pytest.raises(evaluate.EvalError, match="--robot-of: unknown preset 'robot'"):
-        evaluate.robot_of("robot")
+    # a run's config.json: robust's drive with Isaac Lab's curve (120 Nm), ending an episode
+    # past 1.5 x 7.5 = 11.25 rad/s at a leg for 2 steps; the shipped policy.json: ideal
+    # drives, no limit, and EnvConfig's defaults for the settings it predates (no curve)
+    config = tmp_path / "config.json"
+    config.write_text(json.dumps({"preset": "robust", "env": {
+        "actuator_model": True, "actuator_saturation_nm": 120.0, "joint_vel_termination": True,
+        "leg_vel_limit": 11.25, "vel_limit_steps": 2}}))
+    name, robust = evaluate.robot_of(config)
+    assert name == "robust" and set(robust) == set(evaluate.ROBOT_KEYS)
+    assert robust["actuator_model"] and robust["actuator_saturation_nm"] == 120.0 and robust["leg_vel_limit"] == 11.25
+    name, paper = evaluate.robot_of(ROOT / "policies" / "paper" / "policy.json")
+    assert name == "paper" and not (paper["actuator_model"] or paper["joint_vel_termination"])
+    assert paper["actuator_saturation_nm"] == 0.0
+    (tmp_path / "bad.json").write_text(json.dumps({"preset": "x"}))          # no env
+    for bad in (tmp_path / "missing.json", tmp_path / "bad.json"):
+        with pytest.raises(evaluate.EvalError, match=f"--robot-of {bad}: not a run's config.json"):
+            evaluate.robot_of(bad)
     policy, seen, real = ROOT / "policies" / "paper" / "policy.pt", [], evaluate.skill_episodes
 
     def recording(act, config, task, *args, **kwargs):          # the robot each skill runs on
@@ -320,11 +329,12 @@ def test_robustness_on_another_presets_robot(tmp_path, monkeypatch):
     monkeypatch.setattr(evaluate, "ROBUSTNESS", {"nominal": {}})
     (tmp_path / "eval.json").write_text(json.dumps({"checkpoint": str(policy), "iteration": 1400,
                                                     "robustness": {"robots": 3}}))
-    rows = evaluate.robustness(policy, episodes=1, out_dir=tmp_path, robot="robust")
+    rows = evaluate.robustness(policy, episodes=1, out_dir=tmp_path, robot=config)
     assert len(seen) == 3 and all({k: cfg[k] for k in robust} == robust for cfg in seen)   # walk, duck, stand-up
     table = json.loads((tmp_path / "eval.json").read_text())
     assert table["robustness"] == {"robots": 3}                        # its own robot's table stays
     assert table["robustness_on_robust"] == evaluate.json_safe(rows) and rows["robot_of"] == "robust"
+    assert rows["robot_file"] == str(config)
     assert set(rows["nominal"]) == {"walk_error_m_s", "walk_falls", "duck", "standup", "sitdown"}
     assert "on robust's robot" in evaluate.format_robustness(rows)
 
