@@ -273,6 +273,11 @@ def table2_terms(alpha, height, front, standing, q, qd, cmd, lin_b, ang_b):
         "sit_dof_pos": np.exp(-0.5 * np.sum((Q0_LEG - q[:, LEG_JOINTS]) ** 2, 1)) * alpha / (math.pi / 2)}
 
 
+def longest_sit_buffer(cfg: EnvConfig) -> float:
+    """The longest sit buffer a run uses (s): the late one only where its curriculum is on."""
+    return max(cfg.sit_buffer_s, cfg.sit_buffer_late_s if cfg.sit_buffer_from > 0 else 0.0)
+
+
 def check_config(cfg: EnvConfig) -> None:
     """Refuse impossible settings with a message naming the field."""
     w = np.asarray(cfg.task_weights, dtype=float).reshape(-1)
@@ -281,8 +286,7 @@ def check_config(cfg: EnvConfig) -> None:
                      (cfg.num_envs < (w > 0).sum(), "num_envs is below the number of weighted tasks"),
                      (not 0 <= cfg.num_workers <= cfg.num_envs, "num_workers must be in [0, num_envs]"),
                      (w.shape == (NUM_TASKS,) and w[TASK_STANDUP] > 0 and cfg.walk_prefix_s[1]
-                      + cfg.sit_time_s[1] + max(cfg.sit_buffer_s, cfg.sit_buffer_late_s * (cfg.sit_buffer_from > 0))
-                      >= cfg.episode_s,
+                      + cfg.sit_time_s[1] + longest_sit_buffer(cfg) >= cfg.episode_s,
                       "walk prefix + sit time + buffer >= episode_s"),
                      (cfg.sit_buffer_s < 0 or cfg.sit_buffer_late_s < 0 or cfg.sit_buffer_from < 0,
                       "sit_buffer_s and sit_buffer_late_s must be >= 0, sit_buffer_from >= 0"),

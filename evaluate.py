@@ -431,13 +431,14 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
 
 
 def write_eval(out: Path, table: dict) -> None:
-    """table -> out (strict JSON), saying so when it replaces a file; the robustness tables of
-    the same checkpoint and iteration stay in it."""
+    """table -> out (strict JSON), saying so when it replaces a file; what an earlier table of
+    the same checkpoint and iteration holds beside table's keys (its robustness tables, its
+    skills table) stays in it."""
     old = read_eval(out)
     if out.is_file():
         print(f"evaluate: overwriting {out}", file=sys.stderr)
     if same_policy(old, table):
-        table = {**{k: v for k, v in old.items() if k.startswith("robustness")}, **table}
+        table = {**old, **table}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(json_safe(table), indent=2, allow_nan=False))
 
@@ -491,7 +492,7 @@ def robot_of(path: Path) -> tuple:
     try:
         config = json.loads(Path(path).read_text())
         config = config.get("config", config)                  # policy.json holds the run's config
-        env = {**vars(env_aow.EnvConfig()), **config["env"]}
+        env = {**vars(env_aow.EnvConfig()), **config["env"]}   # EnvConfig's defaults fill the gaps
         return str(config["preset"]), {key: env[key] for key in ROBOT_KEYS}
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
         raise EvalError(f"--robot-of {path}: not a run's config.json or a policy.json ({err!r})") from None
@@ -528,12 +529,9 @@ def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path 
             stand, sit = standup_metrics(*skill_episodes(act, config, "standup", episodes, seed, walk_prefix_s=(0.0, 0.0),
                                                          sit_time_s=(5.0, 5.0), **overrides))
             row.update(standup=stand["success_rate"], sitdown=sit["success_rate"])
-    out = Path(out_dir or Path(path).parent) / "eval.json"
-    old = read_eval(out)
-    table = {"checkpoint": str(path), "iteration": iteration}
     key = "robustness" if robot is None else f"robustness_on_{preset}"
     rows = {"robots": episodes, **({} if robot is None else {"robot_of": preset, "robot_file": str(robot)}), **rows}
-    write_eval(out, {**(old if same_policy(old, table) else {}), **table, key: rows})
+    write_eval(Path(out_dir or Path(path).parent) / "eval.json", {"checkpoint": str(path), "iteration": iteration, key: rows})
     return rows
 
 
