@@ -114,13 +114,14 @@ PRESETS = {
         "env.duck_cmd_vx": (0.5, "D12: the duck term alone let the robots crawl"),
         "standup_rsi": (0.25, "D13: balancing and sitting practised before the stand-up is found"),
     }},
-    # the baseline of the robustness table: `paper` before it took Sec. III-C's measures
-    "nominal": {"base": "all", "about": "`all` for 1400 iterations, no entropy bonus, without Sec. III-C",
-                "set": {"iterations": (1400, "D14: at 1000 the stand-up was still being learned"),
-                        "ppo.entropy_coef": (0.0, "D24: without it the mean action tracks the speed and stays up"),
-                        "standup_rsi": (0.0, "D13: the stand-up data-free as in the paper; gentler sit-down without it")}},
-    "paper": {"base": "nominal", "about": "`make train`: `nominal` with Sec. III-C: pushes, timed pushes, "
-                                         "drive model, joint-velocity termination, rough terrain", "set": {
+    "paper": {"base": "all", "about": "`make train`: `all` for 1400 iterations, no entropy bonus",
+              "set": {"iterations": (1400, "D14: at 1000 the stand-up was still being learned"),
+                      "ppo.entropy_coef": (0.0, "D24: without it the mean action tracks the speed and stays up"),
+                      "standup_rsi": (0.0, "D13: the stand-up data-free as in the paper; gentler sit-down without it")}},
+    # Sec. III-C's robustness measures on top of `paper`: `paper` once it meets the skill
+    # targets with them
+    "robust": {"base": "paper", "about": "`paper` with Sec. III-C: pushes, timed pushes, drive model, "
+                                         "joint-velocity termination, rough terrain", "set": {
         "env.pushes": (True, "Sec. III-C: random disturbances"),
         "env.push_interval_s": (7.5, "legged_gym's 15 s of 20 s episodes, scaled to our 10 s"),
         "env.timed_pushes": (True, "Sec. III-C: the stand-up's critical phase, the worst direction"),
