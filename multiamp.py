@@ -78,6 +78,8 @@ class TrainConfig:
     num_envs: int = opt(256, "robots simulated in parallel (the paper: 4096 on a GPU)")
     task_weights: tuple = opt((1.0, 1.0, 5.0), "robots per task walk, duck, stand-up (Sec. III)")
     save_every: int = opt(50, "checkpoint every K iterations (and at the end)")
+    keep_from: int = opt(0, "from this iteration on, each checkpoint is also kept as "
+                            "kept/<iteration>/checkpoint.pt (0: only the latest)")
     cut_prefix_returns: bool = opt(False, "PPO's returns of a walking prefix end at its last step "
                                           "(bootstrapped as a time-out, extras['prefix_ends'])")
     standup_rsi: float = opt(0.0, "share of stand-up episodes that start standing, from the "
@@ -296,6 +298,7 @@ def check_settings(cfg: TrainConfig) -> None:
             raise ConfigError(f"{name}.{err}") from None
     for key, ok, allowed in (("iterations", cfg.iterations >= 1, ">= 1"), ("num_envs", cfg.num_envs >= 1, ">= 1"),
                              ("save_every", cfg.save_every >= 1, ">= 1"),
+                             ("keep_from", cfg.keep_from >= 0, ">= 0"),
                              ("standup_rsi", 0 <= cfg.standup_rsi <= 1, "in [0, 1]"),
                              ("ppo.num_minibatches", cfg.ppo.num_minibatches <= cfg.ppo.num_steps * cfg.num_envs,
                               "at most ppo.num_steps x num_envs samples")):
@@ -375,6 +378,7 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
             if (it + 1) % cfg.save_every == 0 or it + 1 == cfg.iterations or interrupted():
                 save_checkpoint(ckpt_path, agent, discs, cfg, it + 1, samplers)
                 saved = it + 1
+                keep_checkpoint(ckpt_path, cfg, saved)
             if interrupted():
                 print(f"\ninterrupted by {interrupted()}: checkpoint at iteration {it + 1} written to "
                       f"{ckpt_path}; continue with --resume", file=sys.stderr)
@@ -601,6 +605,15 @@ def save_checkpoint(path: Path, agent, discs, cfg: TrainConfig, iteration: int, 
     os.replace(tmp, path)
 
 
+def keep_checkpoint(path: Path, cfg: TrainConfig, iteration: int) -> None:
+    """A copy of the checkpoint of a late iteration: the late policies can be compared
+    (evaluate.py eval --checkpoint runs/<run>/kept/<iteration>/checkpoint.pt, eval.json beside)."""
+    if cfg.keep_from and iteration >= cfg.keep_from:
+        kept = path.parent / "kept" / str(iteration)
+        kept.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(path, kept / path.name)
+
+
 def read_checkpoint(path: Path) -> dict:
     """evaluate.load_run (weights_only=True) of a checkpoint with everything a resume needs;
     a ConfigError naming the file if it is not one."""
@@ -721,7 +734,7 @@ def standing_frames(path: Path = ROOT / "data" / "standup.json"):
 CLI_FIELDS = ("preset", "num_envs", "iterations", "seed", "device", "run_name", "save_every")
 
 
-RUN_FILES = ("checkpoint.pt", "checkpoint.pt.tmp", "config.json", "metrics.csv", "metrics.tmp", "tb",
+RUN_FILES = ("checkpoint.pt", "checkpoint.pt.tmp", "kept", "config.json", "metrics.csv", "metrics.tmp", "tb",
              "eval.json", "play.gif", "curves.png", "policy.pt")
 # what shapes the networks, buffers and robots of a run: a resumed run keeps them
 FIXED_ON_RESUME = ("preset", "num_envs", "seed", "clips", "ppo.actor_hidden", "ppo.critic_hidden",

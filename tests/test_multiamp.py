@@ -114,6 +114,26 @@ def test_checkpoint_resume_continues_with_identical_state(tmp_path):
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["iteration"] == 4
 
 
+def test_late_checkpoints_are_kept_beside_the_latest(tmp_path):
+    # iterations 4, a checkpoint every 2, kept from 2 on: the saves at 2 and 4 each leave a
+    # copy, and the copy of 2 still holds iteration 2 after the save at 4 replaced the latest
+    cfg = small_config(iterations=4)
+    cfg.keep_from = 2
+    multiamp.learn(PointMassEnv(16), [motion_sampler(0), None], cfg, tmp_path, progress=False)
+    assert sorted(p.name for p in (tmp_path / "kept").iterdir()) == ["2", "4"]
+    for it in (2, 4):
+        assert torch.load(tmp_path / "kept" / str(it) / "checkpoint.pt", weights_only=False)["iteration"] == it
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["iteration"] == 4
+    cfg.keep_from = 3                                      # from 3 on: only the save at 4
+    multiamp.learn(PointMassEnv(16), [motion_sampler(0), None], cfg, tmp_path / "late", progress=False)
+    assert [p.name for p in (tmp_path / "late" / "kept").iterdir()] == ["4"]
+    cfg.keep_from = 0                                      # the default: no copies
+    multiamp.learn(PointMassEnv(16), [motion_sampler(0), None], cfg, tmp_path / "none", progress=False)
+    assert not (tmp_path / "none" / "kept").exists()
+    with pytest.raises(multiamp.ConfigError, match="keep_from=-1: must be >= 0"):
+        multiamp.build_config("smoke", sets=["keep_from=-1"])
+
+
 def test_checkpoint_is_written_atomically(tmp_path):
     # save over an existing checkpoint leaves no temporary file and a loadable result
     samplers = [motion_sampler(0), None]
