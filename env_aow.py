@@ -435,7 +435,7 @@ class World:
         self.max_steps = int(round(cfg.episode_s / self.dt))
         self.resample_every = int(round(cfg.cmd_resample_s / self.dt))
         self.push_every = int(round(cfg.push_interval_s / self.dt))
-        self.sit_buffer_steps = int(round(cfg.sit_buffer_s / self.dt))
+        self.set_sit_buffer(cfg.sit_buffer_s)                     # its curriculum may change it
         self.p = Bullet()
         self.terrain, self.level = None, np.zeros(self.n, int)      # level: of the walk robots' tiles
         self._build_scene()
