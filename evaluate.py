@@ -416,7 +416,7 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
             table[name] = duck_metrics(*records)
             styled.setdefault("duck", records)
     if weight["standup"] > 0:
-        # the sit command at 5 s for every robot, so a 2 s walk still leaves 3 s to stand
+        # the sit command 5 s after the stand command for every robot (at 7 s after a 2 s walk)
         for name, prefix in (("standup", 0.0), ("switch_walk_to_stand", 2.0)):
             records = episodes_of("standup", walk_prefix_s=(prefix, prefix), sit_time_s=(5.0, 5.0))
             table[name], sit = standup_metrics(*records)
