@@ -562,17 +562,22 @@ def test_walk_prefix_switches_from_walk_to_the_task_style():
 
 def test_walk_prefix_prob_gives_the_rest_their_command_at_the_first_step():
     # prefix 0.1 s = 5 steps; at share 0 no stand-up robot walks, at 1 every one, at 0.5
-    # about half of 64 (binomial sd 4: 32 +- 16 is 4 sd wide)
+    # about half of 64 (binomial sd 4: 32 +- 16 is 4 sd wide); the duck's share is its own
     walking = {}
     for prob in (0.0, 0.5, 1.0):
-        env = make(n=64, weights=(0, 0, 1), walk_prefix_s=(0.1, 0.1), walk_prefix_prob=prob)
+        env = make(n=64, weights=(0, 0, 1), walk_prefix_s=(0.1, 0.1), walk_prefix_prob=(1.0, prob))
         env.reset()
         ex = env.step(zeros(env))[3]
         walking[prob] = int((ex["state"]["phase"] == -1).sum())      # PHASE_WALK_PREFIX
         env.close()
     assert walking[0.0] == 0 and walking[1.0] == 64 and 16 <= walking[0.5] <= 48
-    with pytest.raises(ValueError, match="walk_prefix_prob"):
-        make(n=3, walk_prefix_prob=1.5)
+    env = make(n=8, weights=(0, 1, 0), walk_prefix_s=(0.1, 0.1), walk_prefix_prob=(1.0, 0.0))
+    env.reset()
+    assert (env.step(zeros(env))[3]["style"] == 0).all()            # every duck robot walks first
+    env.close()
+    for bad in ((1.5, 1.0), (1.0,)):
+        with pytest.raises(ValueError, match="walk_prefix_prob"):
+            make(n=3, walk_prefix_prob=bad)
 
 
 def test_duck_command_until_the_goal_and_its_tracking_terms():
