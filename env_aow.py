@@ -145,7 +145,8 @@ class EnvConfig:
     sit_buffer_late_s: float = 1.0          # ... the buffer is this long instead
     walk_prefix_s: tuple = (0.0, 0.0)       # duck/stand-up episodes may start walking (off)
     walk_prefix_vx: float = 0.5             # forward command while walking the prefix
-    walk_prefix_prob: tuple = (1.0, 1.0)    # share of duck, stand-up episodes that walk first (the rest: the command at step 0)
+    walk_prefix_prob: tuple = (1.0, 1.0)    # share of duck, stand-up episodes that walk first (the rest: the command
+                                            # at step 0); one number: both
     table_clearance: float = 0.62           # duck table underside, chosen below the trunk top (0.73 m)
     table_size: tuple = (0.8, 1.2, 0.05)    # x length, y width, thickness (m), chosen
     table_dist: tuple = (1.0, 1.5)          # base -> table front at reset (m), chosen
@@ -279,6 +280,15 @@ def longest_sit_buffer(cfg: EnvConfig) -> float:
     return max(cfg.sit_buffer_s, cfg.sit_buffer_late_s if cfg.sit_buffer_from > 0 else 0.0)
 
 
+def shares_ok(x) -> bool:
+    """One or two numbers in [0, 1] (EnvConfig.walk_prefix_prob)."""
+    try:
+        x = np.asarray(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return False
+    return x.size in (1, 2) and bool(((x >= 0) & (x <= 1)).all())
+
+
 def check_config(cfg: EnvConfig) -> None:
     """Refuse impossible settings with a message naming the field."""
     w = np.asarray(cfg.task_weights, dtype=float).reshape(-1)
@@ -296,8 +306,8 @@ def check_config(cfg: EnvConfig) -> None:
                      (cfg.hop_limit_m < 0, "hop_limit_m must be >= 0 (0: off)"),
                      (cfg.push_interval_s < 0.02, "push_interval_s must be at least one policy step (0.02 s)"),
                      (not 0 <= cfg.timed_push_prob <= 1, "timed_push_prob must be in [0, 1]"),
-                     (len(cfg.walk_prefix_prob) != 2 or not all(0 <= x <= 1 for x in cfg.walk_prefix_prob),
-                      "walk_prefix_prob needs 2 shares (duck, standup) in [0, 1]"),
+                     (not shares_ok(cfg.walk_prefix_prob),
+                      "walk_prefix_prob needs 1 or 2 shares (duck, standup) in [0, 1]"),
                      (not 0 <= cfg.timed_push_alpha_min_deg < cfg.timed_push_alpha_deg <= 90,
                       "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),
                      (cfg.vel_limit_start <= 0 or cfg.vel_limit_iters < 0 or cfg.vel_limit_steps < 1,
@@ -771,7 +781,8 @@ class World:
         cfg, r, dt, task = self.cfg, self.rng, self.dt, self.tasks[robot]
         # no walking prefix from a reference frame, nor for the walk task itself; at a share
         # below 1 the others get their command at the first step (no draw at 1: same numbers)
-        share = cfg.walk_prefix_prob[task - TASK_DUCK] if task != TASK_WALK else 1.0
+        shares = np.resize(np.asarray(cfg.walk_prefix_prob, dtype=float), 2)       # (duck, stand-up)
+        share = shares[task - TASK_DUCK] if task != TASK_WALK else 1.0
         walks = task != TASK_WALK and not from_frame and (share >= 1 or r.random() < share)
         prefix = self.prefix[robot] = int(round(r.uniform(*cfg.walk_prefix_s) / dt)) if walks else 0
         self.sit_step[robot] = prefix + int(round(r.uniform(*cfg.sit_time_s) / dt)) \

@@ -575,7 +575,11 @@ def test_walk_prefix_prob_gives_the_rest_their_command_at_the_first_step():
     env.reset()
     assert (env.step(zeros(env))[3]["style"] == 0).all()            # every duck robot walks first
     env.close()
-    for bad in ((1.5, 1.0), (1.0,)):
+    env = make(n=8, weights=(0, 1, 1), walk_prefix_s=(0.1, 0.1), walk_prefix_prob=0.0)   # one number: both
+    env.reset()
+    assert (env.step(zeros(env))[3]["state"]["phase"] != -1).all()
+    env.close()
+    for bad in ((1.5, 1.0), (1.0, 1.0, 1.0), "half"):
         with pytest.raises(ValueError, match="walk_prefix_prob"):
             make(n=3, walk_prefix_prob=bad)
 
