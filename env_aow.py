@@ -437,6 +437,8 @@ class World:
     def __init__(self, cfg: EnvConfig, ids, tasks, seed):
         self.cfg, self.ids, self.tasks = cfg, np.asarray(ids), np.asarray(tasks)
         self.task_style = TASK_STYLE[self.tasks]                  # (n,) outside prefix and sit
+        # per task, the share of episodes that walk first (the walk task never does)
+        self.prefix_share = np.concatenate([[0.0], np.resize(np.asarray(cfg.walk_prefix_prob, dtype=float), 2)])
         self.rng = np.random.default_rng(seed)
         # the pushes' own stream: switching them on leaves every other draw as it was
         self.push_rng, terrain_rng, self.drive_rng = (np.random.default_rng(s) for s in
@@ -781,8 +783,7 @@ class World:
         cfg, r, dt, task = self.cfg, self.rng, self.dt, self.tasks[robot]
         # no walking prefix from a reference frame, nor for the walk task itself; at a share
         # below 1 the others get their command at the first step (no draw at 1: same numbers)
-        shares = np.resize(np.asarray(cfg.walk_prefix_prob, dtype=float), 2)       # (duck, stand-up)
-        share = shares[task - TASK_DUCK] if task != TASK_WALK else 1.0
+        share = self.prefix_share[task]
         walks = task != TASK_WALK and not from_frame and (share >= 1 or r.random() < share)
         prefix = self.prefix[robot] = int(round(r.uniform(*cfg.walk_prefix_s) / dt)) if walks else 0
         self.sit_step[robot] = prefix + int(round(r.uniform(*cfg.sit_time_s) / dt)) \
