@@ -147,6 +147,8 @@ class EnvConfig:
     walk_prefix_vx: float = 0.5             # forward command while walking the prefix
     walk_prefix_prob: tuple = (1.0, 1.0)    # share of duck, stand-up episodes that walk first (the rest: the command
                                             # at step 0); one number: both
+    walk_prefix_from: int = 0               # curriculum: walk_prefix_prob from this iteration on
+                                            # (0: from the start), every one walking first before
     table_clearance: float = 0.62           # duck table underside, chosen below the trunk top (0.73 m)
     table_size: tuple = (0.8, 1.2, 0.05)    # x length, y width, thickness (m), chosen
     table_dist: tuple = (1.0, 1.5)          # base -> table front at reset (m), chosen
@@ -308,6 +310,7 @@ def check_config(cfg: EnvConfig) -> None:
                      (not 0 <= cfg.timed_push_prob <= 1, "timed_push_prob must be in [0, 1]"),
                      (not shares_ok(cfg.walk_prefix_prob),
                       "walk_prefix_prob needs 1 or 2 shares (duck, standup) in [0, 1]"),
+                     (cfg.walk_prefix_from < 0, "walk_prefix_from must be >= 0 (0: from the start)"),
                      (not 0 <= cfg.timed_push_alpha_min_deg < cfg.timed_push_alpha_deg <= 90,
                       "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),
                      (cfg.vel_limit_start <= 0 or cfg.vel_limit_iters < 0 or cfg.vel_limit_steps < 1,
@@ -437,8 +440,7 @@ class World:
     def __init__(self, cfg: EnvConfig, ids, tasks, seed):
         self.cfg, self.ids, self.tasks = cfg, np.asarray(ids), np.asarray(tasks)
         self.task_style = TASK_STYLE[self.tasks]                  # (n,) outside prefix and sit
-        # per task, the share of episodes that walk first (the walk task never does)
-        self.prefix_share = np.concatenate([[0.0], np.resize(np.asarray(cfg.walk_prefix_prob, dtype=float), 2)])
+        self.set_prefix_share(1.0 if cfg.walk_prefix_from > 0 else cfg.walk_prefix_prob)
         self.rng = np.random.default_rng(seed)
         # the pushes' own stream: switching them on leaves every other draw as it was
         self.push_rng, terrain_rng, self.drive_rng = (np.random.default_rng(s) for s in
@@ -1043,6 +1045,11 @@ class World:
         """The zero-task-reward time after the sit command (the curriculum, AowEnv)."""
         self.sit_buffer_steps = int(round(float(seconds) / self.dt))
 
+    def set_prefix_share(self, shares):
+        """Per task, the share of new episodes that walk first (the walk task never does; the
+        curriculum, AowEnv)."""
+        self.prefix_share = np.concatenate([[0.0], np.resize(np.asarray(shares, dtype=float), 2)])
+
     def set_drive_share(self, share):
         """New episodes take the drive model with probability share (the curriculum, AowEnv)."""
         self.drive_share = float(share)
@@ -1310,7 +1317,9 @@ class AowEnv:
         vel_limit_from, then the limits x a factor falling linearly from vel_limit_start to 1 at
         vel_limit_iters. The drive model: in no new episode before actuator_from, then in a
         share rising linearly to all at actuator_iters. The sit buffer: sit_buffer_late_s from
-        sit_buffer_from on. With terrain, the walk robots' mean tile level too. -> what to log:
+        sit_buffer_from on. The walking prefix: every duck and stand-up episode walks first
+        before walk_prefix_from, then walk_prefix_prob of them. With terrain, the walk robots'
+        mean tile level too. -> what to log:
         {} with none of these configured"""
         cfg, out, worlds = self.cfg, {}, len(self.robots_of_world)
         if cfg.joint_vel_termination and cfg.vel_limit_iters > 0:
@@ -1327,6 +1336,11 @@ class AowEnv:
             buffer_s = cfg.sit_buffer_late_s if iteration >= cfg.sit_buffer_from else cfg.sit_buffer_s
             self._call("set_sit_buffer", [(buffer_s,)] * worlds)
             out["env/sit_buffer_s"] = buffer_s
+        if cfg.walk_prefix_from > 0:
+            shares = cfg.walk_prefix_prob if iteration >= cfg.walk_prefix_from else 1.0
+            self._call("set_prefix_share", [(shares,)] * worlds)
+            duck, standup = np.resize(np.asarray(shares, dtype=float), 2)
+            out.update({"env/walk_prefix_duck": float(duck), "env/walk_prefix_standup": float(standup)})
         if cfg.terrain:                          # the terrain curriculum's state, for the log
             levels = np.concatenate(self._call("terrain_levels"))
             out["env/terrain_level"] = float(levels.mean()) if len(levels) else 0.0

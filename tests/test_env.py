@@ -584,6 +584,23 @@ def test_walk_prefix_prob_gives_the_rest_their_command_at_the_first_step():
             make(n=3, walk_prefix_prob=bad)
 
 
+def test_walk_prefix_from_keeps_every_robot_walking_first_until_its_iteration():
+    # the stand-up share 0 from iteration 50: before it all 8 robots walk the 5-step prefix
+    # (as in an env never told), from it none; the duck's share stays 1
+    env = make(n=8, weights=(0, 0, 1), walk_prefix_s=(0.1, 0.1), walk_prefix_prob=(1.0, 0.0),
+               walk_prefix_from=50)
+    env.reset()
+    assert (env.step(zeros(env))[3]["state"]["phase"] == -1).all()
+    for it, walking in ((0, 8), (49, 8), (50, 0), (900, 0)):
+        assert env.update_curriculum(it) == {"env/walk_prefix_duck": 1.0,
+                                             "env/walk_prefix_standup": float(walking == 8)}
+        env.reset()
+        assert int((env.step(zeros(env))[3]["state"]["phase"] == -1).sum()) == walking, it
+    env.close()
+    with pytest.raises(ValueError, match="walk_prefix_from must be >= 0"):
+        make(n=3, walk_prefix_from=-1)
+
+
 def test_duck_command_until_the_goal_and_its_tracking_terms():
     for vx in (0.0, 0.5):                                   # 0: the paper's duck, no command
         env = make(n=1, weights=(0, 1, 0), duck_cmd_vx=vx)
