@@ -140,6 +140,8 @@ PRESETS = {
         "env.sit_dof_vel_legs_only": (True, "Table II: r_dof_vel without the wheels"),
         "env.sit_buffer_from": (1200, "D27: once the limits are full, Table II's terms see the touchdown"),
         "env.sit_buffer_late_s": (0.5, "D27: the touchdown comes 0.5-0.7 s after the sit command"),
+        "env.walk_prefix_prob": ([1.0, 0.75], "D28: a quarter of the stand-ups commanded at the first step"),
+        "env.walk_prefix_from": (1200, "D28: from the first iteration on it cost the stand-up"),
         "env.randomize_friction": (True, "legged_gym's domain randomisation"),
         "env.randomize_payload": (True, "legged_gym's domain randomisation"),
         "env.terrain": (True, "Sec. III-C: rough terrain, Rudin et al.'s curriculum (the walk)"),
