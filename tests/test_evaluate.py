@@ -256,9 +256,11 @@ def test_twin_share_and_target_by_hand(tmp_path, capsys):
 def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     import json
     config = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())["config"]
-    trained = {**config, "env": {**config["env"], "pushes": True, "randomize_friction": True, "terrain": True}}
+    trained = {**config, "env": {**config["env"], "pushes": True, "randomize_friction": True, "terrain": True,
+                                 "walk_prefix_prob": [1.0, 0.75]}}
     calm = evaluate.env_config(trained, num_envs=2)
     assert not (calm.pushes or calm.timed_pushes or calm.randomize_friction or calm.randomize_payload or calm.terrain)
+    assert calm.walk_prefix_prob == 1.0           # walk -> stand: every robot walks its 2 s first
     changed = {}
     for name, overrides in evaluate.ROBUSTNESS.items():
         cfg = vars(evaluate.env_config(trained, num_envs=2, **overrides))
