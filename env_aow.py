@@ -282,6 +282,11 @@ def longest_sit_buffer(cfg: EnvConfig) -> float:
     return max(cfg.sit_buffer_s, cfg.sit_buffer_late_s if cfg.sit_buffer_from > 0 else 0.0)
 
 
+def task_shares(x) -> np.ndarray:
+    """walk_prefix_prob as the (duck, stand-up) shares: one number is both."""
+    return np.resize(np.asarray(x, dtype=float).reshape(-1), 2)
+
+
 def shares_ok(x) -> bool:
     """One or two numbers in [0, 1] (EnvConfig.walk_prefix_prob)."""
     try:
@@ -1048,7 +1053,7 @@ class World:
     def set_prefix_share(self, shares):
         """Per task, the share of new episodes that walk first (the walk task never does; the
         curriculum, AowEnv)."""
-        self.prefix_share = np.concatenate([[0.0], np.resize(np.asarray(shares, dtype=float), 2)])
+        self.prefix_share = np.concatenate([[0.0], task_shares(shares)])
 
     def set_drive_share(self, share):
         """New episodes take the drive model with probability share (the curriculum, AowEnv)."""
@@ -1339,7 +1344,7 @@ class AowEnv:
         if cfg.walk_prefix_from > 0:
             shares = cfg.walk_prefix_prob if iteration >= cfg.walk_prefix_from else 1.0
             self._call("set_prefix_share", [(shares,)] * worlds)
-            duck, standup = np.resize(np.asarray(shares, dtype=float), 2)
+            duck, standup = task_shares(shares)
             out.update({"env/walk_prefix_duck": float(duck), "env/walk_prefix_standup": float(standup)})
         if cfg.terrain:                          # the terrain curriculum's state, for the log
             levels = np.concatenate(self._call("terrain_levels"))
