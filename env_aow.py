@@ -132,6 +132,8 @@ class EnvConfig:
     num_workers: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))  # one per core
     seed: int = 0                           # same seed and settings: same trajectories
     task_weights: tuple = (1.0, 1.0, 5.0)   # paper Sec. III: walk, duck, stand-up
+    task_weights_from: int = 0              # curriculum: from this iteration on (0: never) the robots ...
+    task_weights_late: tuple = (1.0, 1.0, 5.0)  # ... per task in these proportions (new worlds)
     episode_s: float = 10.0                 # legged_gym 20 s; shortened for CPU roll-outs
     cmd_vx: tuple = (-1.0, 1.0)             # legged_gym lin_vel_x
     cmd_vy: tuple = (0.0, 0.0)              # 0: wheels cannot roll sideways (legged_gym +-1)
@@ -296,6 +298,15 @@ def shares_ok(x) -> bool:
     return x.size in (1, 2) and bool(((x >= 0) & (x <= 1)).all())
 
 
+def late_weights_ok(w: np.ndarray, late) -> bool:
+    """Late task weights that weight the same tasks as w: a run's styles and skills stay."""
+    try:
+        late = np.asarray(late, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return False
+    return late.shape == w.shape and bool((late >= 0).all() and ((late > 0) == (w > 0)).all())
+
+
 def check_config(cfg: EnvConfig) -> None:
     """Refuse impossible settings with a message naming the field."""
     w = np.asarray(cfg.task_weights, dtype=float).reshape(-1)
@@ -316,6 +327,9 @@ def check_config(cfg: EnvConfig) -> None:
                      (not shares_ok(cfg.walk_prefix_prob),
                       "walk_prefix_prob needs 1 or 2 shares (duck, standup) in [0, 1]"),
                      (cfg.walk_prefix_from < 0, "walk_prefix_from must be >= 0 (0: from the start)"),
+                     (cfg.task_weights_from < 0, "task_weights_from must be >= 0 (0: never)"),
+                     (cfg.task_weights_from > 0 and not late_weights_ok(w, cfg.task_weights_late),
+                      "task_weights_late needs 3 weights >= 0 on the tasks task_weights weights"),
                      (not 0 <= cfg.timed_push_alpha_min_deg < cfg.timed_push_alpha_deg <= 90,
                       "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),
                      (cfg.vel_limit_start <= 0 or cfg.vel_limit_iters < 0 or cfg.vel_limit_steps < 1,
@@ -1171,17 +1185,32 @@ class AowEnv:
         check_urdf(URDF)
         self.cfg, self.num_envs, self.num_obs, self.num_actions = cfg, cfg.num_envs, NUM_OBS, NUM_ACTIONS
         self.num_styles, self.phi_dim, self.dt = NUM_STYLES, PHI_DIM, self.DT
-        specs = self._assign_robots()
-        self.procs, self.conns, self.worlds = [], [], []
-        if cfg.num_workers == 0:
-            self.worlds = build_worlds(cfg, specs, "in-process")
+        self.task_weights = tuple(cfg.task_weights)          # the worlds' now (update_curriculum)
+        self.procs, self.conns, self.worlds, self.init_frames = [], [], [], []
+        self._build(stage=0)
+
+    def _build(self, stage: int):
+        """The worlds of self.task_weights, in-process or in workers; stage 1: the late weights."""
+        specs = self._assign_robots(stage)
+        if self.cfg.num_workers == 0:
+            self.worlds = build_worlds(self.cfg, specs, "in-process")
         else:
             self._start_workers(specs)
+        for args in self.init_frames:                        # what set_init_frames told the old worlds
+            self._call("set_init_frames", [args] * len(self.robots_of_world))
 
-    def _assign_robots(self):
+    def _retask(self, weights: tuple, stage: int):
+        """New worlds with robots per task in proportion to weights: a world fixes its robots'
+        tasks (and duck tables) when it is built. Every robot, and the terrain curriculum,
+        starts afresh: reset() next."""
+        self.close()
+        self.task_weights = weights
+        self._build(stage)
+
+    def _assign_robots(self, stage: int):
         """Tasks, worlds and workers of the robots. -> World arguments (ids, tasks, seed) per world"""
         cfg = self.cfg
-        tasks = np.repeat(np.arange(NUM_TASKS), task_counts(cfg.num_envs, cfg.task_weights))  # (N,) blocks
+        tasks = np.repeat(np.arange(NUM_TASKS), task_counts(cfg.num_envs, self.task_weights))  # (N,) blocks
         # robot i lives in world i % M (every world holds a share of every task), world m in
         # worker m % W. Seeds follow the worlds: the same worlds give the same trajectories.
         num_procs = max(cfg.num_workers, 1)
@@ -1191,7 +1220,8 @@ class AowEnv:
         # robots of each worker's concatenated results, in its order (in-process: all worlds, one part)
         self.robots_of_worker = [np.concatenate([self.robots_of_world[i] for i in worlds]) for worlds in
                                  (self.worlds_of_worker if cfg.num_workers else [list(range(num_worlds))])]
-        return [(ids, tasks[ids], [cfg.seed, i]) for i, ids in enumerate(self.robots_of_world)]
+        return [(ids, tasks[ids], [cfg.seed, i] + [stage] * (stage > 0))   # new worlds, new streams
+                for i, ids in enumerate(self.robots_of_world)]
 
     def _start_workers(self, specs):
         """One process per worker, each building its worlds; returns once all are ready."""
@@ -1323,10 +1353,19 @@ class AowEnv:
         vel_limit_iters. The drive model: in no new episode before actuator_from, then in a
         share rising linearly to all at actuator_iters. The sit buffer: sit_buffer_late_s from
         sit_buffer_from on. The walking prefix: every duck and stand-up episode walks first
-        before walk_prefix_from, then walk_prefix_prob of them. With terrain, the walk robots'
-        mean tile level too. -> what to log:
+        before walk_prefix_from, then walk_prefix_prob of them. The robots per task: new worlds
+        of task_weights_late from task_weights_from on (never in an env not told; env/new_worlds
+        1: the caller resets). With terrain, the walk robots' mean tile level too. -> what to log:
         {} with none of these configured"""
-        cfg, out, worlds = self.cfg, {}, len(self.robots_of_world)
+        cfg, out = self.cfg, {}
+        if cfg.task_weights_from > 0:
+            late = iteration >= cfg.task_weights_from
+            weights = tuple(cfg.task_weights_late if late else cfg.task_weights)
+            out["env/new_worlds"] = float(weights != self.task_weights)   # 1: the caller resets
+            if weights != self.task_weights:
+                self._retask(weights, stage=int(late))
+            out["env/duck_robots"] = float(task_counts(self.num_envs, weights)[TASK_DUCK])
+        worlds = len(self.robots_of_world)
         if cfg.joint_vel_termination and cfg.vel_limit_iters > 0:
             done = ramp(iteration, cfg.vel_limit_from, cfg.vel_limit_iters)
             factor = cfg.vel_limit_start + (1.0 - cfg.vel_limit_start) * done \
@@ -1361,6 +1400,7 @@ class AowEnv:
         if frames.ndim != 2 or frames.shape[1] != FRAME_DIM or not 0 <= prob <= 1 or \
                 task not in (TASK_WALK, TASK_DUCK, TASK_STANDUP):
             raise ValueError(f"set_init_frames: task in 0..2, (F, {FRAME_DIM}) frames, prob in [0, 1]")
+        self.init_frames.append((task, frames, prob))
         self._call("set_init_frames", [(task, frames, prob)] * len(self.robots_of_world))
 
     def render(self, env_ids, width=320, height=240, camera=None) -> list:

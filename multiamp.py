@@ -400,6 +400,8 @@ def iteration(env, agent, discs, obs, cfg: TrainConfig, it: int):
     t0, stats = time.time(), RolloutStats(list(env.STYLE_NAMES))
     # Sec. III-C: an env's curricula (env_aow: the joint-velocity limits) follow the iteration
     curricula = env.update_curriculum(it) if hasattr(env, "update_curriculum") else {}
+    if curricula.get("env/new_worlds"):      # robots per task changed: every robot starts afresh
+        obs = env.reset().to(obs.device)
     # Alg. 1 lines 7-18: roll out every robot for T steps with pi
     obs = rollout(env, agent, discs, obs, cfg, stats, it)
     # Alg. 1 lines 19-25: n_updates updates of every D^d on K samples of M^d and B^d

@@ -601,6 +601,34 @@ def test_walk_prefix_from_keeps_every_robot_walking_first_until_its_iteration():
         make(n=3, walk_prefix_from=-1)
 
 
+def test_task_weights_from_builds_new_worlds_with_the_late_robots_per_task():
+    # 8 robots at 1 : 1 : 2 are 2 walk, 2 duck, 4 stand-up (8 x 1/4, 1/4, 1/2); at 1 : 2 : 1
+    # from iteration 3 they are 2, 4, 2, in new worlds (new workers) told the stand-up's init
+    # frames again
+    def tasks(env):
+        return np.bincount(env.step(zeros(env))[3]["task"].numpy(), minlength=3).tolist()
+
+    env = make(n=8, weights=(1, 1, 2), workers=2, task_weights_from=3, task_weights_late=(1, 2, 1))
+    frames = np.zeros((2, env_aow.FRAME_DIM))              # prob 0: told, never drawn
+    env.set_init_frames(2, frames, 0.0)
+    env.reset()
+    assert tasks(env) == [2, 2, 4]
+    pids = env.worker_pids()
+    for it, new, duck, counts in ((0, 0.0, 2.0, [2, 2, 4]), (2, 0.0, 2.0, [2, 2, 4]),
+                                  (3, 1.0, 4.0, [2, 4, 2]), (4, 0.0, 4.0, [2, 4, 2])):
+        assert env.update_curriculum(it) == {"env/new_worlds": new, "env/duck_robots": duck}, it
+        env.reset()
+        assert tasks(env) == counts, it
+    assert env.worker_pids() != pids and len(env.worker_pids()) == 2
+    assert env.init_frames == [(2, frames, 0.0)]
+    env.close()
+    for bad in ((1, 0, 1), (1, 1), (1, -1, 1)):             # a weighted task left out, 2 weights, < 0
+        with pytest.raises(ValueError, match="task_weights_late"):
+            make(n=3, task_weights_from=5, task_weights_late=bad)
+    with pytest.raises(ValueError, match="task_weights_from must be >= 0"):
+        make(n=3, task_weights_from=-1)
+
+
 def test_duck_command_until_the_goal_and_its_tracking_terms():
     for vx in (0.0, 0.5):                                   # 0: the paper's duck, no command
         env = make(n=1, weights=(0, 1, 0), duck_cmd_vx=vx)

@@ -467,6 +467,26 @@ def test_the_loop_sets_the_env_curricula_before_each_iteration_and_logs_them(tmp
         assert [float(r["env/limit"]) for r in csv.DictReader(f)] == [10.0, 9.0, 8.0]
 
 
+def test_the_loop_resets_every_robot_where_the_env_built_new_worlds(tmp_path):
+    torch.set_num_threads(1)
+    resets = []
+
+    class Retasked(PointMassEnv):
+        def update_curriculum(self, iteration):
+            return {"env/new_worlds": float(iteration == 1)}
+
+        def reset(self):
+            resets.append(int(self.t.sum()))              # steps taken since the last reset
+            return super().reset()
+
+    cfg = small_config(iterations=3)
+    multiamp.learn(Retasked(8, episode_steps=100), [motion_sampler(0), None], cfg, tmp_path,
+                   progress=False)
+    # the first reset, then the one before iteration 2's roll-out (index 1), after 8 robots x
+    # num_steps steps each of episodes of 100 steps (none ended)
+    assert resets == [0, 8 * cfg.ppo.num_steps]
+
+
 def test_the_walk_tracking_errors_are_averaged_over_the_walk_robots_only():
     stats = multiamp.RolloutStats(["walk"])
     zeros = torch.zeros(4)
