@@ -92,9 +92,10 @@ def load_policy(path: Path):
 
 
 # what a training run may randomise, switched off for the evaluation (the robustness table
-# switches them on one at a time); the plane instead of terrain
+# switches them on one at a time); the plane instead of terrain; each row its own robots per task
 CALM = {"pushes": False, "timed_pushes": False, "randomize_friction": False, "randomize_payload": False,
-        "terrain": False, "walk_prefix_prob": 1.0}   # 1: every robot walks the prefix its row sets
+        "terrain": False, "walk_prefix_prob": 1.0,   # 1: every robot walks the prefix its row sets
+        "task_weights_from": 0}
 
 
 def env_config(config: dict, **env_overrides) -> "env_aow.EnvConfig":
