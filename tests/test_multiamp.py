@@ -309,6 +309,34 @@ def assert_pinned_smoke_metrics(rows):
 
 
 @pytest.mark.slow
+def test_a_run_resumed_where_its_worlds_are_new_is_the_run_in_one_piece(tmp_path):
+    # A checkpoint holds the learners, not the simulators' robots: resumed at iteration 2 the
+    # robots start afresh, and iteration 3 differs from the run in one piece. With the robots
+    # per task changed at 2 (task_weights_from) the one-piece run builds new worlds there
+    # too, and the resumed run is the same run: every checkpointed state (networks,
+    # optimisers, normalisers, discriminator buffers, RNG streams) came back.
+    def one_piece_and_resumed(name, *sets):
+        run_cli("train", "--preset", "smoke", "--runs-dir", str(tmp_path), "--run-name", name,
+                "--no-eval", "--set", "keep_from=2", *sets)
+        one, resumed = tmp_path / name, tmp_path / (name + "_resumed")
+        resumed.mkdir()
+        shutil.copy(one / "config.json", resumed)
+        shutil.copy(one / "kept" / "2" / "checkpoint.pt", resumed / "checkpoint.pt")
+        lines = (one / "metrics.csv").read_text().splitlines(keepends=True)
+        (resumed / "metrics.csv").write_text("".join(lines[:3]))       # header, iterations 1-2
+        run_cli("train", "--runs-dir", str(tmp_path), "--run-name", resumed.name, "--resume",
+                "--iterations", "3", "--no-eval")
+        rows = [list(csv.DictReader(open(d / "metrics.csv"))) for d in (one, resumed)]
+        assert [[float(r["iteration"]) for r in run] for run in rows] == [[1, 2, 3]] * 2
+        return {k for k, v in rows[0][2].items() if not k.startswith("time/") and rows[1][2][k] != v}
+
+    assert "train/reward" in one_piece_and_resumed("plain")
+    # the resumed run built its new worlds before its first iteration, so it logs no new ones then
+    assert one_piece_and_resumed("retasked", "--set", "env.task_weights_from=2",
+                                 "--set", "env.task_weights_late=[1.0, 2.0, 4.0]") == {"env/new_worlds"}
+
+
+@pytest.mark.slow
 def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
     runs = str(tmp_path)
     run_cli("train", "--preset", "smoke", "--runs-dir", runs, "--run-name", "s", "--no-eval")
