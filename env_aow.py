@@ -289,22 +289,24 @@ def task_shares(x) -> np.ndarray:
     return np.resize(np.asarray(x, dtype=float).reshape(-1), 2)
 
 
+def numbers(x):
+    """x as a flat float array, or None where it is no list of numbers (a setting's check)."""
+    try:
+        return np.asarray(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return None
+
+
 def shares_ok(x) -> bool:
     """One or two numbers in [0, 1] (EnvConfig.walk_prefix_prob)."""
-    try:
-        x = np.asarray(x, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        return False
-    return x.size in (1, 2) and bool(((x >= 0) & (x <= 1)).all())
+    x = numbers(x)
+    return x is not None and x.size in (1, 2) and bool(((x >= 0) & (x <= 1)).all())
 
 
 def late_weights_ok(w: np.ndarray, late) -> bool:
     """Late task weights that weight the same tasks as w: a run's styles and skills stay."""
-    try:
-        late = np.asarray(late, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        return False
-    return late.shape == w.shape and bool((late >= 0).all() and ((late > 0) == (w > 0)).all())
+    late = numbers(late)
+    return late is not None and late.shape == w.shape and bool((late >= 0).all() and ((late > 0) == (w > 0)).all())
 
 
 def check_config(cfg: EnvConfig) -> None:
@@ -1361,9 +1363,10 @@ class AowEnv:
         if cfg.task_weights_from > 0:
             late = iteration >= cfg.task_weights_from
             weights = tuple(cfg.task_weights_late if late else cfg.task_weights)
-            out["env/new_worlds"] = float(weights != self.task_weights)   # 1: the caller resets
-            if weights != self.task_weights:
+            new = weights != self.task_weights
+            if new:
                 self._retask(weights, stage=int(late))
+            out["env/new_worlds"] = float(new)                            # 1: the caller resets
             out["env/duck_robots"] = float(task_counts(self.num_envs, weights)[TASK_DUCK])
         worlds = len(self.robots_of_world)
         if cfg.joint_vel_termination and cfg.vel_limit_iters > 0:
