@@ -116,14 +116,14 @@ PRESETS = {
         "env.duck_cmd_vx": (0.5, "D12: the duck term alone let the robots crawl"),
         "standup_rsi": (0.25, "D13: balancing and sitting practised before the stand-up is found"),
     }},
-    "paper": {"base": "all", "about": "`make train`: `all` for 1400 iterations, no entropy bonus",
+    "paper_calm": {"base": "all", "about": "`all` for 1400 iterations, no entropy bonus: `paper` without Sec. III-C",
               "set": {"iterations": (1400, "D14: at 1000 the stand-up was still being learned"),
                       "ppo.entropy_coef": (0.0, "D24: without it the mean action tracks the speed and stays up"),
                       "standup_rsi": (0.0, "D13: the stand-up data-free as in the paper; gentler sit-down without it")}},
-    # Sec. III-C's robustness measures on top of `paper`: `paper` once it meets the skill
-    # targets with them
-    "robust": {"base": "paper", "about": "`paper` with Sec. III-C: pushes, timed pushes, drive model, "
-                                         "joint-velocity termination, rough terrain", "set": {
+    # Sec. III-C's robustness measures on top of `paper_calm`, the baseline of the
+    # robustness table
+    "paper": {"base": "paper_calm", "about": "`make train`: `paper_calm` with Sec. III-C: pushes, timed "
+                                            "pushes, drive model, joint-velocity termination, rough terrain", "set": {
         "env.pushes": (True, "Sec. III-C: random disturbances"),
         "env.push_interval_s": (7.5, "legged_gym's 15 s of 20 s episodes, scaled to our 10 s"),
         "env.timed_pushes": (True, "Sec. III-C: the stand-up's critical phase, the worst direction"),
@@ -146,9 +146,9 @@ PRESETS = {
         "env.randomize_payload": (True, "legged_gym's domain randomisation"),
         "env.terrain": (True, "Sec. III-C: rough terrain, Rudin et al.'s curriculum (the walk)"),
     }},
-    "no_sit_prior": {"base": "paper", "about": "`paper` with a data-free sit-down (Sec. III-B's baseline)",
+    "no_sit_prior": {"base": "paper_calm", "about": "`paper_calm` with a data-free sit-down (Sec. III-B's baseline)",
                      "set": {"clips": ({"walk": WALK_CLIPS, "duck": DUCK_CLIPS}, "no sit-down data")}},
-    "no_priors": {"base": "paper", "about": "`paper` with every style data-free: the style score's twin",
+    "no_priors": {"base": "paper_calm", "about": "`paper_calm` with every style data-free: the style score's twin",
                   "set": {"clips": ({}, "no motion data: the task reward alone (Table I)")}},
     "smoke": {"base": "all", "about": "a few iterations in seconds: the end-to-end test", "set": {
         key: (value, "seconds, not a real run") for key, value in (
