@@ -100,7 +100,7 @@ class DiscConfig:
     does for GANs (Karras et al. 2020). False: input_noise throughout."""
     noise_target: float = 0.8
     """Accuracy the adaptive noise holds (chosen: with a fixed noise of 1.0 every D of the
-    `paper` run sat at 0.97-1.00 from iteration 50 on, its style reward nearly flat)."""
+    `paper_calm` run sat at 0.97-1.00 from iteration 50 on, its style reward nearly flat)."""
     noise_step: float = 0.05
     """Change of the adaptive noise per update() (chosen: 1.0 -> 3.0 in 40 iterations)."""
     noise_max: float = 10.0

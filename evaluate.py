@@ -860,6 +860,8 @@ def contract(config: dict) -> dict:
         "joint_order": list(md.JOINT_NAMES), "leg_joints": legs, "default_pose_rad": env_aow.Q0.tolist(),
         "pd": {"kp": env["kp"], "kd": env["kd"], "leg_torque_limit_Nm": env["leg_torque_limit"],
                "wheel_torque_limit_Nm": env["wheel_torque_limit"]},
+        # the drive and limits it was trained on: the policy expects that robot (robot_of)
+        "robot": {key: env[key] for key in ROBOT_KEYS},
         "rate_hz": round(1 / (env_aow.World.PHYS_DT * env_aow.World.DECIMATION)),
         "physics_hz": round(1 / env_aow.World.PHYS_DT)}
 

@@ -129,23 +129,24 @@ def test_walk_gait_reports_each_command_of_the_shipped_policy_and_refuses_a_bad_
     assert "--cmd 'fast': expected VX,YAW" in capsys.readouterr().err
 
 
-def test_the_shipped_policy_is_the_paper_preset_of_this_code():
-    """policies/paper was trained by `make train` with today's `paper` settings: a change to
-    the preset must ship a freshly trained policy with it."""
+@pytest.mark.parametrize("preset", ["paper", "paper_calm"])
+def test_the_shipped_policy_is_the_preset_of_this_code(preset):
+    """policies/<preset> was trained with today's settings of that preset (`paper`: `make
+    train`): a change to the preset must ship a freshly trained policy with it."""
     import json
     import torch
     import multiamp
-    about = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())
+    about = json.loads((ROOT / "policies" / preset / "policy.json").read_text())
     shipped = multiamp.config_from_dict(about["config"])
     # a setting added since is at its default there: new fields default to the old behaviour
     shipped.env = {**multiamp.env_defaults(), **shipped.env}
-    paper = multiamp.build_config("paper")[0]
-    paper.env = {**multiamp.env_defaults(), **paper.env}
-    differ = [k for k, v in multiamp.all_settings(paper).items() if k not in ("run_name", "env.num_workers")
+    today = multiamp.build_config(preset)[0]
+    today.env = {**multiamp.env_defaults(), **today.env}
+    differ = [k for k, v in multiamp.all_settings(today).items() if k not in ("run_name", "env.num_workers")
               and json.dumps(v) != json.dumps(multiamp.all_settings(shipped).get(k))]
-    assert not differ, f"the paper preset changed in {differ}: retrain and ship policies/paper again"
-    actor = torch.jit.load(str(ROOT / "policies" / "paper" / "policy.pt"))
-    assert actor(torch.zeros(3, 63)).shape == (3, 16) and about["iteration"] == paper.iterations
+    assert not differ, f"the {preset} preset changed in {differ}: retrain and ship policies/{preset} again"
+    actor = torch.jit.load(str(ROOT / "policies" / preset / "policy.pt"))
+    assert actor(torch.zeros(3, 63)).shape == (3, 16) and about["iteration"] == today.iterations
 
 
 def test_action_noise_is_seeded_gaussian_around_the_mean_action():
@@ -308,9 +309,9 @@ def test_robustness_table_joins_the_skills_table_of_the_same_policy(tmp_path, mo
 
 def test_robustness_on_another_runs_robot(tmp_path, monkeypatch):
     import json
-    # a run's config.json: robust's drive with Isaac Lab's curve (120 Nm), ending an episode
-    # past 1.5 x 7.5 = 11.25 rad/s at a leg for 2 steps; the shipped policy.json: ideal
-    # drives, no limit, and EnvConfig's defaults for the settings it predates (no curve)
+    # a run's config.json: paper's drive with Isaac Lab's curve (120 Nm), ending an episode
+    # past 1.5 x 7.5 = 11.25 rad/s at a leg for 2 steps; the shipped paper_calm's policy.json:
+    # ideal drives, no limit, and EnvConfig's defaults for the settings it predates (no curve)
     config = tmp_path / "config.json"
     config.write_text(json.dumps({"preset": "robust", "env": {
         "actuator_model": True, "actuator_saturation_nm": 120.0, "joint_vel_termination": True,
@@ -318,14 +319,14 @@ def test_robustness_on_another_runs_robot(tmp_path, monkeypatch):
     name, robust = evaluate.robot_of(config)
     assert name == "robust" and set(robust) == set(evaluate.ROBOT_KEYS)
     assert robust["actuator_model"] and robust["actuator_saturation_nm"] == 120.0 and robust["leg_vel_limit"] == 11.25
-    name, paper = evaluate.robot_of(ROOT / "policies" / "paper" / "policy.json")
-    assert name == "paper" and not (paper["actuator_model"] or paper["joint_vel_termination"])
-    assert paper["actuator_saturation_nm"] == 0.0
+    name, calm = evaluate.robot_of(ROOT / "policies" / "paper_calm" / "policy.json")
+    assert name == "paper_calm" and not (calm["actuator_model"] or calm["joint_vel_termination"])
+    assert calm["actuator_saturation_nm"] == 0.0
     (tmp_path / "bad.json").write_text(json.dumps({"preset": "x"}))          # no env
     for bad in (tmp_path / "missing.json", tmp_path / "bad.json"):
         with pytest.raises(evaluate.EvalError, match=f"--robot-of {bad}: not a run's config.json"):
             evaluate.robot_of(bad)
-    policy, seen, real = ROOT / "policies" / "paper" / "policy.pt", [], evaluate.skill_episodes
+    policy, seen, real = ROOT / "policies" / "paper_calm" / "policy.pt", [], evaluate.skill_episodes
 
     def recording(act, config, task, *args, **kwargs):          # the robot each skill runs on
         seen.append(vars(evaluate.env_config(config, num_envs=1)))
@@ -418,6 +419,7 @@ def test_export_writes_torchscript_onnx_and_a_contract_that_agree(tmp_path):
     about = json.loads((tmp_path / "x" / "policy.json").read_text())
     assert about["iteration"] == 7 and about["rate_hz"] == 50 and about["physics_hz"] == 200
     assert about["pd"] == {"kp": 80.0, "kd": 2.0, "leg_torque_limit_Nm": 80.0, "wheel_torque_limit_Nm": 40.0}
+    assert set(about["robot"]) == set(evaluate.ROBOT_KEYS) and not about["robot"]["actuator_model"]   # smoke: ideal
     assert about["joint_order"][:4] == ["LF_HAA", "LF_HFE", "LF_KFE", "LF_WHEEL"] and len(about["leg_joints"]) == 12
     columns = [c for entry in about["observation"] for c in range(*entry["columns"])]
     assert columns == list(range(63))                                    # every column described once

@@ -242,7 +242,7 @@ def test_show_prints_every_setting_with_its_source():
     cfg, sources = multiamp.build_config("paper", flags={"seed": 4}, sets=["ppo.gamma=0.98"])
     text = multiamp.show(cfg, sources)
     lines = {line.split()[0]: line for line in text.splitlines()[2:]}
-    assert "preset paper: D14" in lines["iterations"] and "1400" in lines["iterations"]
+    assert "preset paper_calm: D14" in lines["iterations"] and "1400" in lines["iterations"]
     assert "preset all: D5" in lines["disc.input_noise"]
     assert lines["seed"].split()[1:] == ["4", "--seed"]
     assert lines["ppo.seed"].split()[1] == "4"                # PPO's seed follows seed
