@@ -142,7 +142,8 @@ def test_the_shipped_policy_is_the_preset_of_this_code(preset):
     shipped.env = {**multiamp.env_defaults(), **shipped.env}
     today = multiamp.build_config(preset)[0]
     today.env = {**multiamp.env_defaults(), **today.env}
-    differ = [k for k, v in multiamp.all_settings(today).items() if k not in ("run_name", "env.num_workers")
+    # where its files go and which checkpoints it keeps do not shape a policy
+    differ = [k for k, v in multiamp.all_settings(today).items() if k not in ("run_name", "env.num_workers", "keep_from")
               and json.dumps(v) != json.dumps(multiamp.all_settings(shipped).get(k))]
     assert not differ, f"the {preset} preset changed in {differ}: retrain and ship policies/{preset} again"
     actor = torch.jit.load(str(ROOT / "policies" / preset / "policy.pt"))
@@ -266,6 +267,8 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     # the duck row's robots, all ducks: the run's late weights (all three tasks) do not apply
     evaluate.env_aow.check_config(evaluate.env_config(trained, num_envs=2, task_weights=(0.0, 1.0, 0.0)))
     changed = {}
+    drive = {"actuator_model": True, "actuator_saturation_nm": 120.0}     # what the run's robot lacks of it
+    drive = {k: v for k, v in drive.items() if vars(calm)[k] != v}
     for name, overrides in evaluate.ROBUSTNESS.items():
         cfg = vars(evaluate.env_config(trained, num_envs=2, **overrides))
         changed[name] = {k: v for k, v in cfg.items() if v != vars(calm)[k]}
@@ -273,9 +276,8 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
                        "timed_pushes": {"timed_pushes": True, "timed_push_prob": 1.0},
                        "timed_pushes_forward": {"timed_pushes": True, "timed_push_prob": 1.0,
                                                 "timed_push_vel": -0.5},
-                       "actuator_model": {"actuator_model": True} if not calm.actuator_model else {},
-                       "torque_speed": {"actuator_saturation_nm": 120.0,
-                                        **({"actuator_model": True} if not calm.actuator_model else {})},
+                       "actuator_model": {k: v for k, v in drive.items() if k == "actuator_model"},
+                       "torque_speed": drive,
                        "friction_0.5": {"wheel_friction": 0.5}, "friction_1.25": {"wheel_friction": 1.25},
                        "payload_-5kg": {"payload_kg": -5.0}, "payload_+5kg": {"payload_kg": 5.0},
                        **{f"terrain_level_{k}": {"terrain": True, "terrain_curriculum": False,
