@@ -868,7 +868,7 @@ def kicks_of(env):
 
 
 def test_random_pushes_fire_inside_episodes_at_the_default_interval():
-    # the robust preset's 7.5 s = 375 steps: the first kick at a random step 1..375, the next
+    # `paper`'s 7.5 s = 375 steps: the first kick at a random step 1..375, the next
     # 375 steps later
     env = make(n=2, weights=(1, 0, 0), pushes=True, push_interval_s=7.5, joint_vel_termination=False)
     env.reset()

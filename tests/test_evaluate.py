@@ -315,12 +315,12 @@ def test_robustness_on_another_runs_robot(tmp_path, monkeypatch):
     # past 1.5 x 7.5 = 11.25 rad/s at a leg for 2 steps; the shipped paper_calm's policy.json:
     # ideal drives, no limit, and EnvConfig's defaults for the settings it predates (no curve)
     config = tmp_path / "config.json"
-    config.write_text(json.dumps({"preset": "robust", "env": {
+    config.write_text(json.dumps({"preset": "paper", "env": {
         "actuator_model": True, "actuator_saturation_nm": 120.0, "joint_vel_termination": True,
         "leg_vel_limit": 11.25, "vel_limit_steps": 2}}))
-    name, robust = evaluate.robot_of(config)
-    assert name == "robust" and set(robust) == set(evaluate.ROBOT_KEYS)
-    assert robust["actuator_model"] and robust["actuator_saturation_nm"] == 120.0 and robust["leg_vel_limit"] == 11.25
+    name, drive = evaluate.robot_of(config)
+    assert name == "paper" and set(drive) == set(evaluate.ROBOT_KEYS)
+    assert drive["actuator_model"] and drive["actuator_saturation_nm"] == 120.0 and drive["leg_vel_limit"] == 11.25
     name, calm = evaluate.robot_of(ROOT / "policies" / "paper_calm" / "policy.json")
     assert name == "paper_calm" and not (calm["actuator_model"] or calm["joint_vel_termination"])
     assert calm["actuator_saturation_nm"] == 0.0
@@ -338,13 +338,13 @@ def test_robustness_on_another_runs_robot(tmp_path, monkeypatch):
     (tmp_path / "eval.json").write_text(json.dumps({"checkpoint": str(policy), "iteration": 1400,
                                                     "robustness": {"robots": 3}}))
     rows = evaluate.robustness(policy, episodes=1, out_dir=tmp_path, robot=config)
-    assert len(seen) == 3 and all({k: cfg[k] for k in robust} == robust for cfg in seen)   # walk, duck, stand-up
+    assert len(seen) == 3 and all({k: cfg[k] for k in drive} == drive for cfg in seen)   # walk, duck, stand-up
     table = json.loads((tmp_path / "eval.json").read_text())
     assert table["robustness"] == {"robots": 3}                        # its own robot's table stays
-    assert table["robustness_on_robust"] == evaluate.json_safe(rows) and rows["robot_of"] == "robust"
+    assert table["robustness_on_paper"] == evaluate.json_safe(rows) and rows["robot_of"] == "paper"
     assert rows["robot_file"] == str(config)
     assert set(rows["nominal"]) == {"walk_error_m_s", "walk_falls", "duck", "standup", "sitdown"}
-    assert "on robust's robot" in evaluate.format_robustness(rows)
+    assert "on paper's robot" in evaluate.format_robustness(rows)
 
 
 def test_viewer_keys_switch_the_skill_and_step_the_command_within_its_range():
