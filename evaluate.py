@@ -487,14 +487,19 @@ ROBOT_KEYS = ("actuator_model", "actuator_tau_s", "actuator_latency_steps", "act
               "wheel_vel_limit", "vel_limit_steps")
 
 
+def robot_settings(config: dict) -> dict:
+    """A run's config -> its ROBOT_KEYS settings (EnvConfig's defaults for those it predates)."""
+    env = {**vars(env_aow.EnvConfig()), **config["env"]}
+    return {key: env[key] for key in ROBOT_KEYS}
+
+
 def robot_of(path: Path) -> tuple:
     """A run's config.json or a policy.json -> (its preset's name, its ROBOT_KEYS settings;
     EnvConfig's defaults for those it predates)."""
     try:
         config = json.loads(Path(path).read_text())
         config = config.get("config", config)                  # policy.json holds the run's config
-        env = {**vars(env_aow.EnvConfig()), **config["env"]}   # EnvConfig's defaults fill the gaps
-        return str(config["preset"]), {key: env[key] for key in ROBOT_KEYS}
+        return str(config["preset"]), robot_settings(config)
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
         raise EvalError(f"--robot-of {path}: not a run's config.json or a policy.json ({err!r})") from None
 
@@ -861,7 +866,7 @@ def contract(config: dict) -> dict:
         "pd": {"kp": env["kp"], "kd": env["kd"], "leg_torque_limit_Nm": env["leg_torque_limit"],
                "wheel_torque_limit_Nm": env["wheel_torque_limit"]},
         # the drive and limits it was trained on: the policy expects that robot (robot_of)
-        "robot": {key: env[key] for key in ROBOT_KEYS},
+        "robot": robot_settings(config),
         "rate_hz": round(1 / (env_aow.World.PHYS_DT * env_aow.World.DECIMATION)),
         "physics_hz": round(1 / env_aow.World.PHYS_DT)}
 
