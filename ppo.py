@@ -84,9 +84,6 @@ class PPOConfig:
     """global gradient-norm clip (legged_gym)."""
     init_std: float = 1.0
     """initial action std, same for every action (legged_gym)."""
-    max_std: float = 0.0
-    """> 0: a ceiling on every action std (the log std clamped there after each step);
-    0: no ceiling (rsl_rl). A learned std can stay where the noise itself earns reward."""
     actor_hidden: tuple = (512, 256, 128)
     """actor MLP widths (legged_gym, rough terrain)."""
     critic_hidden: tuple = (512, 256, 128)
@@ -145,7 +142,7 @@ def check_ppo_config(cfg: PPOConfig) -> None:
     rules = [(name, lambda v: v >= 1, ">= 1") for name in ("num_steps", "num_epochs", "num_minibatches")]
     rules += [(name, lambda v: v > 0, "> 0") for name in ("learning_rate", "desired_kl", "lr_factor",
               "lr_min", "lr_max", "clip_param", "max_grad_norm", "init_std")]
-    rules += [(name, lambda v: v >= 0, ">= 0") for name in ("value_coef", "entropy_coef", "obs_norm_eps", "max_std")]
+    rules += [(name, lambda v: v >= 0, ">= 0") for name in ("value_coef", "entropy_coef", "obs_norm_eps")]
     rules += [("adam_eps", lambda v: v > 0, "> 0"),
               ("advantage_norm", lambda v: v in ("rollout", "minibatch"), "'rollout' or 'minibatch'")]
     rules += [("gamma", lambda v: 0 < v <= 1, "in (0, 1]"), ("lam", lambda v: 0 <= v <= 1, "in [0, 1]"),
@@ -314,17 +311,11 @@ class ActorCritic(nn.Module):
         self.actor = mlp(num_obs, tuple(cfg.actor_hidden), num_actions, cfg.activation, 0.01 if ortho else None)
         self.critic = mlp(num_obs, tuple(cfg.critic_hidden), 1, cfg.activation, 1.0 if ortho else None)
         self.log_std = nn.Parameter(torch.full((num_actions,), math.log(cfg.init_std)))  # (A,)
-        self.log_std_max = math.log(cfg.max_std) if cfg.max_std > 0 else math.inf
 
     def mean_std(self, obs_n: torch.Tensor):
         """obs_n: (n, O) normalised -> mu (n, A), sigma (n, A)."""
         mu = self.actor(obs_n)
-        return mu, self.log_std.clamp(max=self.log_std_max).exp().expand_as(mu)
-
-    @torch.no_grad()
-    def cap_std(self):
-        """the log std projected under its ceiling (after each step: what is logged is what runs)."""
-        self.log_std.clamp_(max=self.log_std_max)
+        return mu, self.log_std.exp().expand_as(mu)
 
     def value(self, obs_n: torch.Tensor) -> torch.Tensor:
         return self.critic(obs_n).squeeze(-1)  # (n,)
@@ -508,7 +499,6 @@ class PPO:
         loss.backward()
         nn.utils.clip_grad_norm_(self.actor_critic.parameters(), cfg.max_grad_norm)
         self.optimizer.step()
-        self.actor_critic.cap_std()
         return {"value": l_value.item(), "surrogate": l_surr.item(), "entropy": entropy.item(),
                 "kl": kl, "clip": clip_frac}
 

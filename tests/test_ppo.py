@@ -348,23 +348,6 @@ def test_entropy_bonus_widens_the_policy():
     assert stds[0.5] > stds[0.0] + 0.01
 
 
-def test_max_std_caps_the_sampled_and_the_logged_std():
-    # init_std 1.0 under a ceiling of 0.5: the first roll-out already samples with 0.5, and
-    # the entropy bonus (the push up of the test above) cannot lift it past the ceiling
-    env = PointMass(16, seed=12)
-    ppo = PPO(6, 2, 16, small_cfg(seed=3, schedule="fixed", entropy_coef=0.5, max_std=0.5))
-    assert ppo.actor_critic.mean_std(torch.zeros(1, 6))[1].tolist() == [[0.5, 0.5]]
-    metrics = rollout_and_update(ppo, env, env.obs())[1]
-    assert abs(metrics["policy/std"] - 0.5) < 1e-6                 # log std projected to log 0.5
-    assert ppo.actor_critic.log_std.exp().max().item() <= 0.5 + 1e-6
-    # without a ceiling the same update leaves the std above its start (1.0198 above)
-    env = PointMass(16, seed=12)
-    free = PPO(6, 2, 16, small_cfg(seed=3, schedule="fixed", entropy_coef=0.5))
-    assert rollout_and_update(free, env, env.obs())[1]["policy/std"] > 1.01
-    with pytest.raises(ValueError, match="max_std"):
-        check_ppo_config(small_cfg(max_std=-0.1))
-
-
 # --- observation normaliser --------------------------------------------------------------
 def test_normalizer_matches_pooled_statistics():
     g = torch.Generator().manual_seed(5)
