@@ -122,7 +122,7 @@ SB3_STYLE = dict(activation="tanh", orthogonal_init=True, clip_value_loss=False,
 
 
 # settings an earlier version saved in its checkpoints, at the value this one always runs
-RETIRED = {"num_std_groups": 1}
+RETIRED = {"num_std_groups": 1, "max_std": 0.0}
 
 
 def config_from_dict(saved: dict) -> PPOConfig:

@@ -481,5 +481,9 @@ def test_a_saved_config_with_a_retired_setting_loads_only_at_the_value_now_run()
     assert ppo.config_from_dict({**saved, "num_std_groups": 1}) == small_cfg()
     with pytest.raises(ValueError, match=r"ppo.num_std_groups=3: this version has no such setting"):
         ppo.config_from_dict({**saved, "num_std_groups": 3})
+    # and those of the version with a std ceiling hold max_std; 0 (no ceiling) is what runs now
+    assert ppo.config_from_dict({**saved, "max_std": 0.0}) == small_cfg()
+    with pytest.raises(ValueError, match=r"ppo.max_std=0.1: this version has no such setting"):
+        ppo.config_from_dict({**saved, "max_std": 0.1})
     with pytest.raises(TypeError, match="no_such_field"):          # an unknown name is not retired
         ppo.config_from_dict({**saved, "no_such_field": 1})
