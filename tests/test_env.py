@@ -623,7 +623,7 @@ def test_task_weights_from_builds_new_worlds_with_the_late_robots_per_task():
     assert env.init_frames == [(2, frames, 0.0)]
     env.close()
     for bad in ((1, 0, 1), (1, 1), (1, -1, 1)):             # a weighted task left out, 2 weights, < 0
-        with pytest.raises(ValueError, match="task_weights_late"):
+        with pytest.raises(ValueError, match=r"task_weights_late .* > 0 exactly where task_weights is > 0"):
             make(n=3, task_weights_from=5, task_weights_late=bad)
     with pytest.raises(ValueError, match="task_weights_from must be >= 0"):
         make(n=3, task_weights_from=-1)
