@@ -331,7 +331,7 @@ def check_config(cfg: EnvConfig) -> None:
                      (cfg.walk_prefix_from < 0, "walk_prefix_from must be >= 0 (0: from the start)"),
                      (cfg.task_weights_from < 0, "task_weights_from must be >= 0 (0: never)"),
                      (cfg.task_weights_from > 0 and not late_weights_ok(w, cfg.task_weights_late),
-                      f"task_weights_late {list(cfg.task_weights_late)} needs 3 weights, > 0 exactly "
+                      f"task_weights_late {cfg.task_weights_late} needs 3 weights, > 0 exactly "
                       f"where task_weights is > 0 (a run keeps its skills and styles)"),
                      (not 0 <= cfg.timed_push_alpha_min_deg < cfg.timed_push_alpha_deg <= 90,
                       "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),

@@ -622,7 +622,7 @@ def test_task_weights_from_builds_new_worlds_with_the_late_robots_per_task():
     assert env.worker_pids() != pids and len(env.worker_pids()) == 2
     assert env.init_frames == [(2, frames, 0.0)]
     env.close()
-    for bad in ((1, 0, 1), (1, 1), (1, -1, 1)):             # a weighted task left out, 2 weights, < 0
+    for bad in ((1, 0, 1), (1, 1), (1, -1, 1), 5.0):        # a weighted task left out, 2 weights, < 0, a number
         with pytest.raises(ValueError, match=r"task_weights_late .* > 0 exactly where task_weights is > 0"):
             make(n=3, task_weights_from=5, task_weights_late=bad)
     with pytest.raises(ValueError, match="task_weights_from must be >= 0"):
