@@ -69,6 +69,7 @@ from __future__ import annotations
 
 import atexit
 import ctypes
+import dataclasses
 import functools
 import math
 import multiprocessing as mp
@@ -132,8 +133,6 @@ class EnvConfig:
     num_workers: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))  # one per core
     seed: int = 0                           # same seed and settings: same trajectories
     task_weights: tuple = (1.0, 1.0, 5.0)   # paper Sec. III: walk, duck, stand-up
-    task_weights_from: int = 0              # curriculum: from this iteration on (0: never) the robots ...
-    task_weights_late: tuple = (1.0, 1.0, 5.0)  # ... per task in these proportions (new worlds)
     episode_s: float = 10.0                 # legged_gym 20 s; shortened for CPU roll-outs
     cmd_vx: tuple = (-1.0, 1.0)             # legged_gym lin_vel_x
     cmd_vy: tuple = (0.0, 0.0)              # 0: wheels cannot roll sideways (legged_gym +-1)
@@ -143,14 +142,10 @@ class EnvConfig:
     nav_yaw: tuple = (-0.5, 0.5)            # (chosen here)
     sit_time_s: tuple = (5.0, 7.0)          # sit command time in a stand-up episode (here)
     sit_buffer_s: float = 1.0               # paper Sec. III-B "predefined time" (chosen)
-    sit_buffer_from: int = 0                # curriculum: from this iteration on (0: never) ...
-    sit_buffer_late_s: float = 1.0          # ... the buffer is this long instead
     walk_prefix_s: tuple = (0.0, 0.0)       # duck/stand-up episodes may start walking (off)
     walk_prefix_vx: float = 0.5             # forward command while walking the prefix
     walk_prefix_prob: tuple = (1.0, 1.0)    # share of duck, stand-up episodes that walk first (the rest: the command
                                             # at step 0); one number: both
-    walk_prefix_from: int = 0               # curriculum: walk_prefix_prob from this iteration on
-                                            # (0: from the start), every one walking first before
     table_clearance: float = 0.62           # duck table underside, chosen below the trunk top (0.73 m)
     table_size: tuple = (0.8, 1.2, 0.05)    # x length, y width, thickness (m), chosen
     table_dist: tuple = (1.0, 1.5)          # base -> table front at reset (m), chosen
@@ -171,8 +166,7 @@ class EnvConfig:
     actuator_latency_steps: int = 1         # physics steps the target takes to the drive (chosen)
     actuator_saturation_nm: float = 0.0     # > 0: the torque-speed curve, torque_speed_clip (Isaac Lab's
     actuator_speed_rad_s: float = 7.5       # ANYdrive 3: 120 Nm, no torque left at 7.5 rad/s); 0: none
-    actuator_from: int = 0                  # curriculum: the drive model in no new episode before this
-    actuator_iters: int = 0                 # ... iteration, then in a share rising to all by this one (0: all)
+    drive_share: float = 1.0                # share of new episodes with the drive model (a schedule ramps it)
     leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps joint speeds here (rad/s), the
                                             # wheels' too (one limit per body); 0: its default, 100 rad/s
     joint_vel_termination: bool = True      # paper Sec. III-C
@@ -180,9 +174,7 @@ class EnvConfig:
                                             # ground before the sit command fails (a hop, not a roll)
     leg_vel_limit: float = 20.0             # chosen: the URDF's 7.5 ends 85 % of random-action steps
     wheel_vel_limit: float = 30.0           # robot/README.md
-    vel_limit_from: int = 0                 # curriculum: no velocity termination before this iteration,
-    vel_limit_start: float = 1.0            # ... then the limits x this ...
-    vel_limit_iters: int = 0                # ... down to x 1 by this iteration (0: no curriculum)
+    vel_limit_scale: float = 1.0            # the limits x this (a schedule loosens them early on)
     vel_limit_steps: int = 1                # policy steps in a row beyond a limit that end it (1: the first)
     pushes: bool = False                    # random base-velocity kicks (Sec. III-C)
     push_interval_s: float = 15.0           # legged_gym (of 20 s episodes; each robot at its own phase)
@@ -224,6 +216,8 @@ class EnvConfig:
                                             # (~10 ms a robot, slower on a busy machine)
 
 
+# what a schedule (multiamp.py) may change between iterations: each is read at every step or reset
+SCHEDULABLE = {"drive_share", "vel_limit_scale", "joint_vel_termination", "sit_buffer_s", "walk_prefix_prob"}
 OBS_SCALES = np.concatenate([[2.0] * 3, [0.25] * 3, [1.0] * 3, [2.0, 2.0, 0.25], [1.0] * 12,
                              [0.05] * 16, [1.0] * 16, [1.0] * NUM_STYLES, [1.0] * 3])  # (O,)
 TERMS = tuple(EnvConfig().weights)                            # the reward terms, in order
@@ -279,11 +273,6 @@ def table2_terms(alpha, height, front, standing, q, qd, cmd, lin_b, ang_b):
         "sit_dof_pos": np.exp(-0.5 * np.sum((Q0_LEG - q[:, LEG_JOINTS]) ** 2, 1)) * alpha / (math.pi / 2)}
 
 
-def longest_sit_buffer(cfg: EnvConfig) -> float:
-    """The longest sit buffer a run uses (s): the late one only where its curriculum is on."""
-    return max(cfg.sit_buffer_s, cfg.sit_buffer_late_s if cfg.sit_buffer_from > 0 else 0.0)
-
-
 def task_shares(x) -> np.ndarray:
     """walk_prefix_prob as the (duck, stand-up) shares: one number is both."""
     return np.resize(np.asarray(x, dtype=float).reshape(-1), 2)
@@ -303,12 +292,6 @@ def shares_ok(x) -> bool:
     return x is not None and x.size in (1, 2) and bool(((x >= 0) & (x <= 1)).all())
 
 
-def late_weights_ok(w: np.ndarray, late) -> bool:
-    """Late task weights that weight the same tasks as w: a run's styles and skills stay."""
-    late = numbers(late)
-    return late is not None and late.shape == w.shape and bool((late >= 0).all() and ((late > 0) == (w > 0)).all())
-
-
 def check_config(cfg: EnvConfig) -> None:
     """Refuse impossible settings with a message naming the field."""
     w = np.asarray(cfg.task_weights, dtype=float).reshape(-1)
@@ -317,10 +300,9 @@ def check_config(cfg: EnvConfig) -> None:
                      (cfg.num_envs < (w > 0).sum(), "num_envs is below the number of weighted tasks"),
                      (not 0 <= cfg.num_workers <= cfg.num_envs, "num_workers must be in [0, num_envs]"),
                      (w.shape == (NUM_TASKS,) and w[TASK_STANDUP] > 0 and cfg.walk_prefix_s[1]
-                      + cfg.sit_time_s[1] + longest_sit_buffer(cfg) >= cfg.episode_s,
+                      + cfg.sit_time_s[1] + cfg.sit_buffer_s >= cfg.episode_s,
                       "walk prefix + sit time + buffer >= episode_s"),
-                     (cfg.sit_buffer_s < 0 or cfg.sit_buffer_late_s < 0 or cfg.sit_buffer_from < 0,
-                      "sit_buffer_s and sit_buffer_late_s must be >= 0, sit_buffer_from >= 0"),
+                     (cfg.sit_buffer_s < 0, "sit_buffer_s must be >= 0"),
                      (set(cfg.weights) != set(TERMS), f"weights must name exactly the terms {TERMS}"),
                      (cfg.leg_speed_cap < 0, "leg_speed_cap must be >= 0 (0: Bullet's own 100 rad/s)"),
                      (cfg.hop_limit_m < 0, "hop_limit_m must be >= 0 (0: off)"),
@@ -328,21 +310,13 @@ def check_config(cfg: EnvConfig) -> None:
                      (not 0 <= cfg.timed_push_prob <= 1, "timed_push_prob must be in [0, 1]"),
                      (not shares_ok(cfg.walk_prefix_prob),
                       "walk_prefix_prob needs 1 or 2 shares (duck, standup) in [0, 1]"),
-                     (cfg.walk_prefix_from < 0, "walk_prefix_from must be >= 0 (0: from the start)"),
-                     (cfg.task_weights_from < 0, "task_weights_from must be >= 0 (0: never)"),
-                     (cfg.task_weights_from > 0 and not late_weights_ok(w, cfg.task_weights_late),
-                      f"task_weights_late {cfg.task_weights_late} needs 3 weights, > 0 exactly "
-                      f"where task_weights is > 0 (a run keeps its skills and styles)"),
                      (not 0 <= cfg.timed_push_alpha_min_deg < cfg.timed_push_alpha_deg <= 90,
                       "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),
-                     (cfg.vel_limit_start <= 0 or cfg.vel_limit_iters < 0 or cfg.vel_limit_steps < 1,
-                      "vel_limit_start must be > 0, vel_limit_iters >= 0 and vel_limit_steps >= 1"),
-                     (not 0 <= cfg.vel_limit_from <= max(0, cfg.vel_limit_iters - 1),
-                      "vel_limit_from needs 0 <= vel_limit_from < vel_limit_iters (or 0)"),
+                     (cfg.vel_limit_scale <= 0 or cfg.vel_limit_steps < 1,
+                      "vel_limit_scale must be > 0 and vel_limit_steps >= 1"),
                      (cfg.actuator_saturation_nm < 0 or cfg.actuator_speed_rad_s <= 0,
                       "actuator_saturation_nm must be >= 0 (0: no torque-speed curve), actuator_speed_rad_s > 0"),
-                     (not 0 <= cfg.actuator_from <= max(0, cfg.actuator_iters - 1),
-                      "actuator_from needs 0 <= actuator_from < actuator_iters (or 0)"),
+                     (not 0 <= cfg.drive_share <= 1, "drive_share must be in [0, 1]"),
                      (cfg.terrain and not (cfg.terrain_levels >= 1 and 0 <= cfg.terrain_start_level < cfg.terrain_levels
                                            and cfg.terrain_tile_m >= 2 and cfg.terrain_bump_m >= 0),
                       "terrain needs terrain_levels >= 1, 0 <= terrain_start_level < terrain_levels, "
@@ -358,11 +332,6 @@ def torque_speed_clip(tau, qd, saturation: float, speed: float, limit: float):
     top = np.clip(saturation * (1.0 - qd / speed), 0.0, limit)
     bottom = np.clip(saturation * (-1.0 - qd / speed), -limit, 0.0)
     return np.clip(tau, bottom, top)
-
-
-def ramp(iteration: int, start: int, end: int) -> float:
-    """A curriculum's progress: 0 up to iteration start, 1 from end on, linear between."""
-    return min(1.0, max(0.0, (iteration - start) / (end - start)))
 
 
 def task_counts(num_envs: int, weights) -> np.ndarray:
@@ -462,19 +431,15 @@ class World:
     def __init__(self, cfg: EnvConfig, ids, tasks, seed):
         self.cfg, self.ids, self.tasks = cfg, np.asarray(ids), np.asarray(tasks)
         self.task_style = TASK_STYLE[self.tasks]                  # (n,) outside prefix and sit
-        self.set_prefix_share(1.0 if cfg.walk_prefix_from > 0 else cfg.walk_prefix_prob)
         self.rng = np.random.default_rng(seed)
         # the pushes' own stream: switching them on leaves every other draw as it was
         self.push_rng, terrain_rng, self.drive_rng = (np.random.default_rng(s) for s in
                                                       np.random.SeedSequence(seed).spawn(3))
-        self.vel_factor = 1.0                    # the velocity limits' curriculum factor (AowEnv)
-        self.drive_share = 1.0                   # share of new episodes with the drive model (AowEnv)
         self.n, self.dt = len(ids), self.PHYS_DT * self.DECIMATION
         # the configured durations in policy steps
         self.max_steps = int(round(cfg.episode_s / self.dt))
         self.resample_every = int(round(cfg.cmd_resample_s / self.dt))
         self.push_every = int(round(cfg.push_interval_s / self.dt))
-        self.set_sit_buffer(cfg.sit_buffer_s)                     # its curriculum may change it
         self.p = Bullet()
         self.terrain, self.level = None, np.zeros(self.n, int)      # level: of the walk robots' tiles
         self._build_scene()
@@ -752,7 +717,7 @@ class World:
         # the first random push at a random step of the first interval: robots kicked out of phase
         self.next_push[idx] = self.push_rng.integers(1, self.push_every + 1, len(idx))
         self.timed_armed[idx] = self.push_rng.random(len(idx)) < self.cfg.timed_push_prob
-        self.drive_on[idx] = self.drive_rng.random(len(idx)) < self.drive_share   # all at share 1
+        self.drive_on[idx] = self.drive_rng.random(len(idx)) < self.cfg.drive_share   # all at share 1
         return self._obs()
 
     def _reset_robot(self, robot):
@@ -807,7 +772,7 @@ class World:
         cfg, r, dt, task = self.cfg, self.rng, self.dt, self.tasks[robot]
         # no walking prefix from a reference frame, nor for the walk task itself; at a share
         # below 1 the others get their command at the first step (no draw at 1: same numbers)
-        share = self.prefix_share[task]
+        share = np.concatenate([[0.0], task_shares(cfg.walk_prefix_prob)])[task]   # walk: 0
         walks = task != TASK_WALK and not from_frame and (share >= 1 or r.random() < share)
         prefix = self.prefix[robot] = int(round(r.uniform(*cfg.walk_prefix_s) / dt)) if walks else 0
         self.sit_step[robot] = prefix + int(round(r.uniform(*cfg.sit_time_s) / dt)) \
@@ -943,13 +908,13 @@ class World:
     def _check_termination(self, tr: Transition):
         """Failures (module doc, Sec. III-C) without the time-outs. -> tr.failed"""
         cfg, qd = self.cfg, np.abs(self.qd)
-        f = self.vel_factor                      # > 1 while the curriculum is loose
-        too_fast = (qd[:, LEG_JOINTS] > f * cfg.leg_vel_limit).any(1) | \
-            (qd[:, WHEEL_JOINTS] > f * cfg.wheel_vel_limit).any(1)
+        f = cfg.vel_limit_scale                  # > 1 while a schedule keeps the limits loose
+        too_fast = ((qd[:, LEG_JOINTS] > f * cfg.leg_vel_limit).any(1) |
+                    (qd[:, WHEEL_JOINTS] > f * cfg.wheel_vel_limit).any(1)) & cfg.joint_vel_termination
         failed = self.base_c | (self.leg_c & (self.tasks != TASK_STANDUP)) | tr.blown
         # a joint beyond its limit for vel_limit_steps policy steps in a row (1: any step)
         self.over_steps = np.where(too_fast, self.over_steps + 1, 0)
-        tr.too_fast = (self.over_steps >= cfg.vel_limit_steps) & cfg.joint_vel_termination
+        tr.too_fast = self.over_steps >= cfg.vel_limit_steps
         failed |= (self.table_c & cfg.table_terminates) | tr.too_fast
         if cfg.hop_limit_m > 0:
             failed |= self.hind_lift() > cfg.hop_limit_m
@@ -969,7 +934,7 @@ class World:
         cfg, tasks, prefix, ep_step = self.cfg, self.tasks, tr.prefix, tr.ep_step
         sit = (tasks == TASK_STANDUP) & (ep_step >= self.sit_step) & ~prefix
         # Sec. III-B: zero task reward for sit_buffer_s after the sit command (penalties too)
-        buffer = sit & (ep_step < self.sit_step + self.sit_buffer_steps)
+        buffer = sit & (ep_step < self.sit_step + int(round(cfg.sit_buffer_s / self.dt)))
         stand = (tasks == TASK_STANDUP) & ~sit & ~prefix
         cmd = tr.command = self._command(ep_step)
         q, qd, lin, ang, goal_dx = self.q, self.qd, self.lin_b, self.ang_b, self.goal_x - self.pos[:, 0]
@@ -1059,22 +1024,10 @@ class World:
         """Resets of `task` start from a random one of frames (F, C) with probability prob."""
         self.init_frames[int(task)] = (np.asarray(frames, dtype=np.float64), float(prob))
 
-    def set_vel_factor(self, factor):
-        """The joint-velocity termination at factor x the limits (the curriculum, AowEnv)."""
-        self.vel_factor = float(factor)
-
-    def set_sit_buffer(self, seconds):
-        """The zero-task-reward time after the sit command (the curriculum, AowEnv)."""
-        self.sit_buffer_steps = int(round(float(seconds) / self.dt))
-
-    def set_prefix_share(self, shares):
-        """Per task, the share of new episodes that walk first (the walk task never does; the
-        curriculum, AowEnv)."""
-        self.prefix_share = np.concatenate([[0.0], task_shares(shares)])
-
-    def set_drive_share(self, share):
-        """New episodes take the drive model with probability share (the curriculum, AowEnv)."""
-        self.drive_share = float(share)
+    def configure(self, changes: dict):
+        """Settings a schedule changes between iterations (SCHEDULABLE), read live from cfg."""
+        for name, value in changes.items():
+            setattr(self.cfg, name, value)
 
     def frames(self):
         """The current state as motion-clip frames, columns in FRAME_SLICES order. (n, C)"""
@@ -1188,32 +1141,17 @@ class AowEnv:
         check_urdf(URDF)
         self.cfg, self.num_envs, self.num_obs, self.num_actions = cfg, cfg.num_envs, NUM_OBS, NUM_ACTIONS
         self.num_styles, self.phi_dim, self.dt = NUM_STYLES, PHI_DIM, self.DT
-        self.task_weights = tuple(cfg.task_weights)          # the worlds' now (update_curriculum)
         self.procs, self.conns, self.worlds, self.init_frames = [], [], [], []
-        self._build(stage=0)
-
-    def _build(self, stage: int):
-        """The worlds of self.task_weights, in-process or in workers; stage 1: the late weights."""
-        specs = self._assign_robots(stage)
+        specs = self._assign_robots()
         if self.cfg.num_workers == 0:
             self.worlds = build_worlds(self.cfg, specs, "in-process")
         else:
             self._start_workers(specs)
-        for args in self.init_frames:                        # what set_init_frames told the old worlds
-            self._call("set_init_frames", [args] * len(self.robots_of_world))
 
-    def _retask(self, weights: tuple, stage: int):
-        """New worlds with robots per task in proportion to weights: a world fixes its robots'
-        tasks (and duck tables) when it is built. Every robot, and the terrain curriculum,
-        starts afresh: reset() next."""
-        self.close()
-        self.task_weights = weights
-        self._build(stage)
-
-    def _assign_robots(self, stage: int):
+    def _assign_robots(self):
         """Tasks, worlds and workers of the robots. -> World arguments (ids, tasks, seed) per world"""
         cfg = self.cfg
-        tasks = np.repeat(np.arange(NUM_TASKS), task_counts(cfg.num_envs, self.task_weights))  # (N,) blocks
+        tasks = np.repeat(np.arange(NUM_TASKS), task_counts(cfg.num_envs, cfg.task_weights))  # (N,) blocks
         # robot i lives in world i % M (every world holds a share of every task), world m in
         # worker m % W. Seeds follow the worlds: the same worlds give the same trajectories.
         num_procs = max(cfg.num_workers, 1)
@@ -1223,8 +1161,7 @@ class AowEnv:
         # robots of each worker's concatenated results, in its order (in-process: all worlds, one part)
         self.robots_of_worker = [np.concatenate([self.robots_of_world[i] for i in worlds]) for worlds in
                                  (self.worlds_of_worker if cfg.num_workers else [list(range(num_worlds))])]
-        return [(ids, tasks[ids], [cfg.seed, i] + [stage] * (stage > 0))   # new worlds, new streams
-                for i, ids in enumerate(self.robots_of_world)]
+        return [(ids, tasks[ids], [cfg.seed, i]) for i, ids in enumerate(self.robots_of_world)]
 
     def _start_workers(self, specs):
         """One process per worker, each building its worlds; returns once all are ready."""
@@ -1349,50 +1286,22 @@ class AowEnv:
         extras.update(episode={name: tensor(v) for name, v in episode.items()}, **counts)  # ints
         return obs, rew, done, extras
 
-    def update_curriculum(self, iteration: int) -> dict:
-        """Sec. III-C's measures phased in, called by the training loop before each iteration
-        (an env never told runs with them in full). The joint-velocity termination: none before
-        vel_limit_from, then the limits x a factor falling linearly from vel_limit_start to 1 at
-        vel_limit_iters. The drive model: in no new episode before actuator_from, then in a
-        share rising linearly to all at actuator_iters. The sit buffer: sit_buffer_late_s from
-        sit_buffer_from on. The walking prefix: every duck and stand-up episode walks first
-        before walk_prefix_from, then walk_prefix_prob of them. The robots per task: new worlds
-        of task_weights_late from task_weights_from on (never in an env not told; env/new_worlds
-        1: the caller resets). With terrain, the walk robots' mean tile level too. -> what to log:
-        {} with none of these configured"""
-        cfg, out = self.cfg, {}
-        if cfg.task_weights_from > 0:
-            late = iteration >= cfg.task_weights_from
-            weights = tuple(cfg.task_weights_late if late else cfg.task_weights)
-            new = weights != self.task_weights
-            if new:
-                self._retask(weights, stage=int(late))
-            out["env/new_worlds"] = float(new)                            # 1: the caller resets
-            out["env/duck_robots"] = float(task_counts(self.num_envs, weights)[TASK_DUCK])
-        worlds = len(self.robots_of_world)
-        if cfg.joint_vel_termination and cfg.vel_limit_iters > 0:
-            done = ramp(iteration, cfg.vel_limit_from, cfg.vel_limit_iters)
-            factor = cfg.vel_limit_start + (1.0 - cfg.vel_limit_start) * done \
-                if iteration >= cfg.vel_limit_from else math.inf        # inf: no termination yet
-            self._call("set_vel_factor", [(factor,)] * worlds)
-            out["env/leg_vel_limit"] = factor * cfg.leg_vel_limit
-        if cfg.actuator_model and cfg.actuator_iters > 0:
-            share = ramp(iteration, cfg.actuator_from, cfg.actuator_iters)
-            self._call("set_drive_share", [(share,)] * worlds)
-            out["env/drive_share"] = share
-        if cfg.sit_buffer_from > 0:
-            buffer_s = cfg.sit_buffer_late_s if iteration >= cfg.sit_buffer_from else cfg.sit_buffer_s
-            self._call("set_sit_buffer", [(buffer_s,)] * worlds)
-            out["env/sit_buffer_s"] = buffer_s
-        if cfg.walk_prefix_from > 0:
-            shares = cfg.walk_prefix_prob if iteration >= cfg.walk_prefix_from else 1.0
-            self._call("set_prefix_share", [(shares,)] * worlds)
-            duck, standup = task_shares(shares)
-            out.update({"env/walk_prefix_duck": float(duck), "env/walk_prefix_standup": float(standup)})
-        if cfg.terrain:                          # the terrain curriculum's state, for the log
-            levels = np.concatenate(self._call("terrain_levels"))
-            out["env/terrain_level"] = float(levels.mean()) if len(levels) else 0.0
-        return out
+    def configure(self, changes: dict):
+        """Change SCHEDULABLE settings (name -> value) in every world, between iterations
+        (multiamp.py's schedule): each is read live, at the next step or reset."""
+        if unknown := set(changes) - SCHEDULABLE:
+            raise ValueError(f"EnvConfig: {sorted(unknown)} cannot change mid-run; these can: {sorted(SCHEDULABLE)}")
+        check_config(dataclasses.replace(self.cfg, **changes))
+        for name, value in changes.items():
+            setattr(self.cfg, name, value)
+        self._call("configure", [(changes,)] * len(self.robots_of_world))
+
+    def curriculum_metrics(self) -> dict:
+        """The terrain curriculum's state for the log: the walk robots' mean tile level."""
+        if not self.cfg.terrain:
+            return {}
+        levels = np.concatenate(self._call("terrain_levels"))
+        return {"env/terrain_level": float(levels.mean()) if len(levels) else 0.0}
 
     def frames(self) -> np.ndarray:
         """(N, C) the current state of every robot as motion frames (FRAME_SLICES)."""

@@ -94,13 +94,20 @@ def load_policy(path: Path):
 # what a training run may randomise, switched off for the evaluation (the robustness table
 # switches them on one at a time); the plane instead of terrain; each row its own robots per task
 CALM = {"pushes": False, "timed_pushes": False, "randomize_friction": False, "randomize_payload": False,
-        "terrain": False, "walk_prefix_prob": 1.0,   # 1: every robot walks the prefix its row sets
-        "task_weights_from": 0}
+        "terrain": False, "walk_prefix_prob": 1.0}   # 1: every robot walks the prefix its row sets
 
 
 def env_config(config: dict, **env_overrides) -> "env_aow.EnvConfig":
-    """The run's env settings, CALM, then the overrides."""
-    env_cfg = {**config["env"], **CALM, **env_overrides}
+    """The run's env settings as its schedule leaves them at its last iteration, CALM, then the
+    overrides."""
+    import multiamp
+    try:
+        env, schedule = multiamp.upgrade_curricula(config["env"])
+    except multiamp.ConfigError as err:
+        raise EvalError(str(err)) from None
+    schedule.update(config.get("schedule", {}))
+    final = multiamp.scheduled(schedule, config.get("iterations", 0))
+    env_cfg = {**env, **{key[4:]: value for key, value in final.items()}, **CALM, **env_overrides}
     env_cfg["num_workers"] = min(env_cfg.get("num_workers", 2), env_cfg["num_envs"])
     return env_aow.EnvConfig(**env_cfg)
 

@@ -41,6 +41,7 @@ import signal
 import sys
 import time
 from collections import defaultdict
+import dataclasses
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 
@@ -89,11 +90,15 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     disc: DiscConfig = field(default_factory=DiscConfig)
     env: dict = opt({}, "env_aow.EnvConfig fields (num_envs, seed, task_weights come from above)")
+    schedule: dict = opt({}, "iteration -> {env setting: value, or a ramp {'ramp': [a, b], 'until': "
+                             "iteration}}, applied between iterations (apply_schedule)")
 
 
 # ======================================== Presets, as data
-# A preset: an optional "base" preset, one line "about" it, and "set": dotted keys as
-# `--set` takes them -> (value, reason). D<n>: item n of README "Deviations from the paper".
+# A preset: an optional "base" preset, one line "about" it, "set": dotted keys as `--set`
+# takes them -> (value, reason), and an optional "schedule": iteration -> {key: (value,
+# reason)}, the value from that iteration on, or a ramp {"ramp": [a, b], "until": end} going
+# linearly from a there to b at end (apply_schedule). D<n>: item n of README "Deviations".
 PRESETS = {
     "all": {"about": "Sec. III's three tasks, walk, duck, stand-up [1, 1, 5], sized for 2 CPU cores",
             "set": {
@@ -129,22 +134,24 @@ PRESETS = {
         "env.timed_pushes": (True, "Sec. III-C: the stand-up's critical phase, the worst direction"),
         "env.actuator_model": (True, "Sec. III-C: an actuator model (target latency + torque lag stand-in)"),
         "env.actuator_saturation_nm": (120.0, "D25: Isaac Lab's ANYdrive 3 curve, no torque left at 7.5 rad/s"),
-        "env.actuator_from": (300, "D25: the stand-up found first; with the drive from 0 it came ~300 later"),
-        "env.actuator_iters": (600, "D25: then in a share of new episodes rising to all by this iteration"),
-        "env.joint_vel_termination": (True, "Sec. III-C: a safety tolerance to the limits"),
+        "env.drive_share": (0.0, "D25: the stand-up found first (schedule); with the drive from 0 it came ~300 later"),
         "env.leg_vel_limit": (11.25, "D26: 1.5 x the URDF's 7.5, where the drive's curve leaves no torque"),
         "env.vel_limit_steps": (2, "D26: one-step spikes of the sampled action ended most episodes"),
-        "env.vel_limit_from": (600, "once the drive is in every episode"),
-        "env.vel_limit_start": (2.5, "loose first (28 rad/s): the full limit ends most random-action steps"),
-        "env.vel_limit_iters": (1200, "at the limits for the last 200 iterations"),
         "env.sit_dof_vel_legs_only": (True, "Table II: r_dof_vel without the wheels"),
-        "env.sit_buffer_from": (1200, "D27: once the limits are full, Table II's terms see the touchdown"),
-        "env.sit_buffer_late_s": (0.5, "D27: the touchdown comes 0.5-0.7 s after the sit command"),
-        "env.walk_prefix_prob": ([1.0, 0.75], "D28: a quarter of the stand-ups commanded at the first step"),
-        "env.walk_prefix_from": (1200, "D28: from the first iteration on it cost the stand-up"),
         "env.randomize_friction": (True, "legged_gym's domain randomisation"),
         "env.randomize_payload": (True, "legged_gym's domain randomisation"),
         "env.terrain": (True, "Sec. III-C: rough terrain, Rudin et al.'s curriculum (the walk)"),
+    }, "schedule": {
+        300: {"env.drive_share": ({"ramp": [0.0, 1.0], "until": 600},
+                                  "D25: the drive model in a share of new episodes rising to all")},
+        600: {"env.joint_vel_termination": (True, "Sec. III-C: a safety tolerance to the limits, once the "
+                                                  "drive is in every episode"),
+              "env.vel_limit_scale": ({"ramp": [2.5, 1.0], "until": 1200},
+                                      "loose first (28 rad/s): the full limit ends most random-action steps")},
+        1200: {"env.sit_buffer_s": (0.5, "D27: the touchdown comes 0.5-0.7 s after the sit command; "
+                                         "once the limits are full, Table II's terms see it"),
+               "env.walk_prefix_prob": ([1.0, 0.75], "D28: a quarter of the stand-ups commanded at the "
+                                                     "first step; from the first iteration on it cost the stand-up")},
     }},
     "no_sit_prior": {"base": "paper_calm", "about": "`paper_calm` with a data-free sit-down (Sec. III-B's baseline)",
                      "set": {"clips": ({"walk": WALK_CLIPS, "duck": DUCK_CLIPS}, "no sit-down data")}},
@@ -270,6 +277,10 @@ def build_config(preset: str, flags: dict = None, sets: list = (), base: TrainCo
         for key, (value, why) in PRESETS[name]["set"].items():
             apply_setting(cfg, key, value)
             sources[key] = f"preset {name}: {why}"
+        for it, changes in PRESETS[name].get("schedule", {}).items():
+            for key, (value, why) in changes.items():
+                cfg.schedule.setdefault(it, {})[key] = copy.deepcopy(value)
+                sources[f"schedule.{it}.{key}"] = f"preset {name}: {why}"
     if not base:
         cfg.preset = cfg.run_name = preset         # --run-name, if given, overrides it below
         sources.update(preset="the preset", run_name="the preset's name")
@@ -291,8 +302,63 @@ def build_config(preset: str, flags: dict = None, sets: list = (), base: TrainCo
 ROBOT_MB, ROBOT_BUILD_S = 1.4, 0.01
 
 
+def check_schedule(cfg: TrainConfig) -> None:
+    """Every entry of the schedule: an iteration >= 1, a setting the env reads live, a value
+    of the setting's type, a ramp of two numbers ending later. The env settings it makes at
+    each of its iterations are checked by env_aow.check_config (build_aow)."""
+    from env_aow import SCHEDULABLE
+    for it, changes in cfg.schedule.items():
+        if type(it) is not int or it < 0:
+            raise ConfigError(f"schedule: iteration {it!r} must be an int >= 0")
+        for key, value in changes.items():
+            if not (key.startswith("env.") and key[4:] in SCHEDULABLE):
+                raise ConfigError(f"schedule {it}: {key} cannot change mid-run; these can: "
+                                  f"{sorted('env.' + k for k in SCHEDULABLE)}")
+            if isinstance(value, dict):
+                ramp, end = value.get("ramp"), value.get("until")
+                if set(value) != {"ramp", "until"} or type(end) is not int or end <= it or not (
+                        isinstance(ramp, (list, tuple)) and len(ramp) == 2 and
+                        all(type(x) in (int, float) and math.isfinite(x) for x in ramp)):
+                    raise ConfigError(f"schedule {it}: {key}={value!r}: a ramp is {{'ramp': [a, b], "
+                                      f"'until': an iteration > {it}}}")
+            else:
+                changes[key] = checked_value(key, value, setting_default(cfg, key))
+
+
+def scheduled(schedule: dict, it: int) -> dict:
+    """The env settings a schedule sets at iteration it (dotted key -> value): each key's entry
+    of the latest iteration <= it; a ramp goes linearly from a at its iteration to b at until."""
+    out = {}
+    for start in sorted(schedule, key=int):
+        if int(start) > it:
+            break
+        for key, value in schedule[start].items():
+            if isinstance(value, dict):
+                (a, b), end = value["ramp"], value["until"]
+                value = a + (b - a) * min(1.0, max(0.0, (it - int(start)) / (end - int(start))))
+            out[key] = value
+    return out
+
+
+def apply_schedule(env, cfg: TrainConfig, it: int) -> dict:
+    """Before iteration it (not in the paper): every setting the schedule names takes its value
+    of it, the preset's own before its first entry. -> the values as numbers, for the log"""
+    if not cfg.schedule or not hasattr(env, "configure"):
+        return {}
+    settings = all_settings(cfg)
+    values = {key: settings[key] for changes in cfg.schedule.values() for key in changes}
+    values.update(scheduled(cfg.schedule, it))
+    env.configure({key[4:]: value for key, value in values.items()})
+    out = {}
+    for key, value in values.items():
+        items = enumerate(value) if isinstance(value, (list, tuple)) else [(None, value)]
+        out.update({f"schedule/{key}" + (f"/{i}" if i is not None else ""): float(x) for i, x in items})
+    return out
+
+
 def check_settings(cfg: TrainConfig) -> None:
     """Ranges of every setting that is not the environment's (env_aow.check_config has those)."""
+    check_schedule(cfg)
     for name, check in (("ppo", check_ppo_config), ("disc", check_disc_config)):
         try:
             check(getattr(cfg, name))
@@ -336,7 +402,13 @@ def show(cfg: TrainConfig, sources: dict) -> str:
              "  (env.num_envs, env.seed and env.task_weights are num_envs, seed and task_weights)"]
     for key, value in all_settings(cfg).items():
         value = list(value) if isinstance(value, tuple) else value
-        lines.append(f"  {key:28s} {json.dumps(value):34s} {sources.get(key, 'default')}")
+        if key != "schedule":
+            lines.append(f"  {key:28s} {json.dumps(value):34s} {sources.get(key, 'default')}")
+    for it in sorted(cfg.schedule):
+        for key, value in cfg.schedule[it].items():
+            value = list(value) if isinstance(value, tuple) else value
+            lines.append(f"  schedule {it:<5d} {key:28s} {json.dumps(value):34s} "
+                         f"{sources.get(f'schedule.{it}.{key}', '--set')}")
     return "\n".join(lines)
 
 
@@ -363,8 +435,7 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     logger = Logger(run_dir, keep_until=start if resume else None)
     from tqdm import tqdm           # the bar: iteration, rate, ETA, steps/s, mean reward
     bar = tqdm(total=cfg.iterations, initial=start, disable=not progress, desc="multiamp")
-    if hasattr(env, "update_curriculum"):   # the first episodes too (the drive model is drawn at reset)
-        env.update_curriculum(start)
+    apply_schedule(env, cfg, start)         # the first episodes too (the drive model is drawn at reset)
     obs = env.reset().to(device)                                            # (N, O)
     it, metrics = start, {}
     interrupted, restore_signals = catch_stop_signals()
@@ -398,10 +469,10 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
 def iteration(env, agent, discs, obs, cfg: TrainConfig, it: int):
     """Alg. 1 lines 7-26, once: roll out, update the D^i, update pi and V. -> (obs, metrics)"""
     t0, stats = time.time(), RolloutStats(list(env.STYLE_NAMES))
-    # Sec. III-C: an env's curricula (env_aow: the joint-velocity limits) follow the iteration
-    curricula = env.update_curriculum(it) if hasattr(env, "update_curriculum") else {}
-    if curricula.get("env/new_worlds"):      # robots per task changed: every robot starts afresh
-        obs = env.reset().to(obs.device)
+    # not in the paper: the preset's schedule (Sec. III-C's measures phased in), and the terrain
+    # curriculum's state for the log
+    curricula = apply_schedule(env, cfg, it)
+    curricula.update(env.curriculum_metrics() if hasattr(env, "curriculum_metrics") else {})
     # Alg. 1 lines 7-18: roll out every robot for T steps with pi
     obs = rollout(env, agent, discs, obs, cfg, stats, it)
     # Alg. 1 lines 19-25: n_updates updates of every D^d on K samples of M^d and B^d
@@ -647,13 +718,45 @@ def load_checkpoint(path: Path, agent, discs, samplers=()) -> int:
     return int(state["iteration"])
 
 
+def upgrade_curricula(env: dict) -> dict:
+    """A config saved before the schedule: its curriculum settings (removed from env) as the
+    schedule they amount to, which gives the same values at every iteration. -> (env, schedule)"""
+    env, out = dict(env), {}
+    pop = lambda *keys: [env.pop(k, 0) for k in keys]            # noqa: E731  (0: off)
+    if pop("task_weights_from")[0]:
+        raise ConfigError("env.task_weights_from (late task weights) is no longer supported; "
+                          "such a run cannot be loaded")
+    env.pop("task_weights_late", None)
+    start, end = pop("actuator_from", "actuator_iters")
+    if end and env.get("actuator_model"):             # the drive in a share of new episodes 0 -> 1
+        env["drive_share"] = 0.0
+        out.setdefault(start, {})["env.drive_share"] = {"ramp": [0.0, 1.0], "until": end}
+    start, end, loose = pop("vel_limit_from", "vel_limit_iters", "vel_limit_start")
+    if end and env.get("joint_vel_termination"):      # none before start, then loose -> x 1
+        env["joint_vel_termination"] = start == 0
+        out.setdefault(start, {}).update({"env.joint_vel_termination": True,
+                                          "env.vel_limit_scale": {"ramp": [loose, 1.0], "until": end}})
+    start, late = pop("sit_buffer_from", "sit_buffer_late_s")
+    if start:
+        out.setdefault(start, {})["env.sit_buffer_s"] = late
+    if start := pop("walk_prefix_from")[0]:           # every one walking first before start
+        out.setdefault(start, {})["env.walk_prefix_prob"] = env["walk_prefix_prob"]
+        env["walk_prefix_prob"] = [1.0, 1.0]
+    return env, out
+
+
 def config_from_dict(d: dict) -> TrainConfig:
     tup = lambda sub: {k: tuple(v) if isinstance(v, list) else v for k, v in sub.items()}  # noqa: E731
     try:
         ppo = ppo_config_from_dict(d["ppo"])
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    return TrainConfig(**{**tup(d), "ppo": ppo, "disc": DiscConfig(**tup(d["disc"]))})
+    env, schedule = upgrade_curricula(d.get("env", {}))
+    schedule.update(d.get("schedule", {}))
+    schedule = {int(it): {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
+                for it, changes in schedule.items()}                 # JSON keys are strings
+    return TrainConfig(**{**tup(d), "env": env, "schedule": schedule, "ppo": ppo,
+                          "disc": DiscConfig(**tup(d["disc"]))})
 
 
 # ========== The wheeled ANYmal: environment, motion data M^i, checks before any training
@@ -705,6 +808,11 @@ def build_aow(cfg: TrainConfig):
         env_cfg = EnvConfig(**{**cfg.env, "num_envs": cfg.num_envs, "seed": cfg.seed,
                                "task_weights": tuple(cfg.task_weights)})
         check_config(env_cfg)
+        ends = [it for it in cfg.schedule] + [v["until"] for c in cfg.schedule.values() for v in c.values()
+                                              if isinstance(v, dict)]
+        for it in sorted(ends):        # the settings at each entry and at each ramp's end
+            changes = {key[4:]: value for key, value in scheduled(cfg.schedule, it).items()}
+            check_config(dataclasses.replace(env_cfg, **changes))
     except (ValueError, TypeError) as e:
         raise ConfigError(str(e)) from e
     samplers = load_style_data(cfg, AowEnv.STYLE_NAMES, AowEnv.DT, AowEnv.PHI_DIM)

@@ -334,23 +334,23 @@ def test_sit_buffer_gives_zero_task_reward_and_switches_the_style():
     env.close()
 
 
-def test_sit_buffer_curriculum_shortens_it_from_its_iteration():
-    env = make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_s=0.3, sit_buffer_from=50,
-               sit_buffer_late_s=0.1, episode_s=2.0)
-    # the sit command at step 10; zero task reward for 0.3 / 0.02 = 15 steps before iteration
-    # 50, for 0.1 / 0.02 = 5 from 50 on
-    for it, buffer_s, zero_steps in ((0, 0.3, 15), (49, 0.3, 15), (50, 0.1, 5), (900, 0.1, 5)):
-        assert env.update_curriculum(it) == {"env/sit_buffer_s": buffer_s}
+def test_sit_buffer_set_between_iterations_and_settings_that_cannot_change():
+    env = make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_s=0.3, episode_s=2.0)
+    # the sit command at step 10; zero task reward for 0.3 / 0.02 = 15 steps, then (a
+    # schedule's change, from the next reset on) for 0.1 / 0.02 = 5
+    for buffer_s, zero_steps in ((0.3, 15), (0.1, 5)):
+        env.configure({"sit_buffer_s": buffer_s})
         env.reset()
         rew = [env.step(zeros(env))[1][0].item() for _ in range(30)]
-        assert rew[10:10 + zero_steps] == [0.0] * zero_steps and rew[10 + zero_steps] != 0, it
-    env.close()
-    with pytest.raises(ValueError, match="sit_buffer_late_s must be >= 0"):
-        make(n=1, weights=(0, 0, 1), sit_buffer_late_s=-0.5)
+        assert rew[10:10 + zero_steps] == [0.0] * zero_steps and rew[10 + zero_steps] != 0, buffer_s
     with pytest.raises(ValueError, match="buffer >= episode_s"):              # 0.2 + 1.9 >= 2.0
-        make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_from=10, sit_buffer_late_s=1.9,
-             episode_s=2.0)
-    make(n=1, weights=(0, 0, 1), sit_time_s=(0.2, 0.2), sit_buffer_late_s=1.9, episode_s=2.0).close()  # never used
+        env.configure({"sit_buffer_s": 1.9})
+    with pytest.raises(ValueError, match=r"\['kp'\] cannot change mid-run"):
+        env.configure({"kp": 10.0})
+    assert env.cfg.sit_buffer_s == 0.1 and env.cfg.kp == 80.0                 # refused: nothing changed
+    env.close()
+    with pytest.raises(ValueError, match="sit_buffer_s must be >= 0"):
+        make(n=1, weights=(0, 0, 1), sit_buffer_s=-0.5)
 
 
 def test_time_outs_and_phi_next_before_the_reset():
@@ -584,49 +584,15 @@ def test_walk_prefix_prob_gives_the_rest_their_command_at_the_first_step():
             make(n=3, walk_prefix_prob=bad)
 
 
-def test_walk_prefix_from_keeps_every_robot_walking_first_until_its_iteration():
-    # the stand-up share 0 from iteration 50: before it all 8 robots walk the 5-step prefix
-    # (as in an env never told), from it none; the duck's share stays 1
-    env = make(n=8, weights=(0, 0, 1), walk_prefix_s=(0.1, 0.1), walk_prefix_prob=(1.0, 0.0),
-               walk_prefix_from=50)
-    env.reset()
-    assert (env.step(zeros(env))[3]["state"]["phase"] == -1).all()
-    for it, walking in ((0, 8), (49, 8), (50, 0), (900, 0)):
-        assert env.update_curriculum(it) == {"env/walk_prefix_duck": 1.0,
-                                             "env/walk_prefix_standup": float(walking == 8)}
+def test_walk_prefix_share_set_between_iterations_takes_effect_at_the_next_reset():
+    # all 8 stand-up robots walk the 5-step prefix at share 1; once a schedule sets the
+    # stand-up's share to 0, none of the episodes that start after it does
+    env = make(n=8, weights=(0, 0, 1), walk_prefix_s=(0.1, 0.1))
+    for shares, walking in (((1.0, 1.0), 8), ((1.0, 0.0), 0)):
+        env.configure({"walk_prefix_prob": shares})
         env.reset()
-        assert int((env.step(zeros(env))[3]["state"]["phase"] == -1).sum()) == walking, it
+        assert int((env.step(zeros(env))[3]["state"]["phase"] == -1).sum()) == walking, shares
     env.close()
-    with pytest.raises(ValueError, match="walk_prefix_from must be >= 0"):
-        make(n=3, walk_prefix_from=-1)
-
-
-def test_task_weights_from_builds_new_worlds_with_the_late_robots_per_task():
-    # 8 robots at 1 : 1 : 2 are 2 walk, 2 duck, 4 stand-up (8 x 1/4, 1/4, 1/2); at 1 : 2 : 1
-    # from iteration 3 they are 2, 4, 2, in new worlds (new workers) told the stand-up's init
-    # frames again
-    def tasks(env):
-        return np.bincount(env.step(zeros(env))[3]["task"].numpy(), minlength=3).tolist()
-
-    env = make(n=8, weights=(1, 1, 2), workers=2, task_weights_from=3, task_weights_late=(1, 2, 1))
-    frames = np.zeros((2, env_aow.FRAME_DIM))              # prob 0: told, never drawn
-    env.set_init_frames(2, frames, 0.0)
-    env.reset()
-    assert tasks(env) == [2, 2, 4]
-    pids = env.worker_pids()
-    for it, new, duck, counts in ((0, 0.0, 2.0, [2, 2, 4]), (2, 0.0, 2.0, [2, 2, 4]),
-                                  (3, 1.0, 4.0, [2, 4, 2]), (4, 0.0, 4.0, [2, 4, 2])):
-        assert env.update_curriculum(it) == {"env/new_worlds": new, "env/duck_robots": duck}, it
-        env.reset()
-        assert tasks(env) == counts, it
-    assert env.worker_pids() != pids and len(env.worker_pids()) == 2
-    assert env.init_frames == [(2, frames, 0.0)]
-    env.close()
-    for bad in ((1, 0, 1), (1, 1), (1, -1, 1), 5.0):        # a weighted task left out, 2 weights, < 0, a number
-        with pytest.raises(ValueError, match=r"task_weights_late .* > 0 exactly where task_weights is > 0"):
-            make(n=3, task_weights_from=5, task_weights_late=bad)
-    with pytest.raises(ValueError, match="task_weights_from must be >= 0"):
-        make(n=3, task_weights_from=-1)
 
 
 def test_duck_command_until_the_goal_and_its_tracking_terms():
@@ -649,21 +615,19 @@ def test_duck_command_until_the_goal_and_its_tracking_terms():
         env.close()
 
 
-def knee_moves(iteration=None, **kw):
-    """The four knees' travel (rad) 0.02 s after a 0.5 rad step command, robot 0 walking; with
-    iteration, under that iteration's curricula. -> (4,), what update_curriculum logged"""
+def knee_moves(**kw):
+    """The four knees' travel (rad) 0.02 s after a 0.5 rad step command, robot 0 walking. (4,)"""
     env = make(n=1, weights=(1, 0, 0), reset_joint_noise=0.0, **kw)
-    logged = env.update_curriculum(iteration) if iteration is not None else {}
     env.reset()
     a = zeros(env)
     a[0, [2, 6, 10, 14]] = 1.0                                  # knees: a 0.5 rad step
     q = env.step(a)[3]["phi_next"][0, 10:22].numpy()          # leg joints after 0.02 s
     env.close()
-    return np.abs(q - env_aow.Q0_LEG)[[2, 5, 8, 11]], logged
+    return np.abs(q - env_aow.Q0_LEG)[[2, 5, 8, 11]]
 
 
 def test_actuator_model_slows_the_knee_response():
-    ideal, drive = knee_moves(actuator_model=False)[0], knee_moves(actuator_model=True)[0]
+    ideal, drive = knee_moves(actuator_model=False), knee_moves(actuator_model=True)
     # the drive model delays the command 1 physics step and lags it (0.01 s): of a constant
     # command only 0, 1/3, 5/9, 19/27 have arrived after 1..4 steps, so the knees move less
     assert (drive < 0.8 * ideal).all(), (drive, ideal)
@@ -722,24 +686,18 @@ def test_torque_speed_curve_by_hand_and_on_the_knees():
         make(n=1, weights=(1, 0, 0), actuator_saturation_nm=-1.0)
 
 
-def test_drive_model_curriculum_phases_it_in_by_episode():
-    ideal, drive = knee_moves(actuator_model=False)[0], knee_moves(actuator_model=True)[0]
-    ramp = dict(actuator_model=True, actuator_from=10, actuator_iters=20)
-    # share 0 up to iteration 10, (15 - 10) / (20 - 10) = 0.5 at 15, 1 from 20 on
-    before, logged = knee_moves(0, **ramp)
-    assert logged == {"env/drive_share": 0.0}
-    np.testing.assert_array_equal(before, ideal)                    # no episode with the drive yet
-    after, logged = knee_moves(25, **ramp)
-    assert logged == {"env/drive_share": 1.0}
-    np.testing.assert_array_equal(after, drive)                     # every episode with it
-    env = make(n=32, weights=(1, 0, 0), **ramp)
-    assert env.update_curriculum(15) == {"env/drive_share": 0.5}
+def test_drive_share_draws_the_drive_model_per_episode():
+    ideal, drive = knee_moves(actuator_model=False), knee_moves(actuator_model=True)
+    np.testing.assert_array_equal(knee_moves(actuator_model=True, drive_share=0.0), ideal)   # no episode
+    np.testing.assert_array_equal(knee_moves(actuator_model=True, drive_share=1.0), drive)   # every one
+    env = make(n=32, weights=(1, 0, 0), actuator_model=True, drive_share=0.0)
+    env.configure({"drive_share": 0.5})                             # a schedule's ramp halfway
     env.reset()
     (w,) = env.worlds
     assert 0.2 < w.drive_on.mean() < 0.8, w.drive_on.mean()         # 32 draws at p = 0.5: sd 0.09
     env.close()
-    with pytest.raises(ValueError, match="actuator_from"):
-        make(n=1, weights=(1, 0, 0), actuator_from=20, actuator_iters=20)
+    with pytest.raises(ValueError, match=r"drive_share must be in \[0, 1\]"):
+        make(n=1, weights=(1, 0, 0), drive_share=1.5)
 
 
 def test_front_wheel_force_carries_its_share_of_the_weight():
@@ -930,40 +888,21 @@ def test_timed_push_kicks_backwards_once_while_rising_through_the_band():
     env.close()
 
 
-def test_joint_velocity_curriculum_tightens_to_the_limits():
-    env = make(n=1, weights=(1, 0, 0), leg_vel_limit=2.0, vel_limit_start=4.0, vel_limit_iters=100)
-    env.reset()
+def test_vel_limit_scale_loosens_the_limits_and_the_termination_can_be_off():
+    env = make(n=1, weights=(1, 0, 0), leg_vel_limit=2.0)
+    env.reset()                       # the draws of the measurement below
     qd = np.zeros(16)
     qd[2] = 20.0                      # LF_KFE at 20 rad/s: ~6.2 rad/s after the step's PD (measured)
-    # factor 4 - 3 * it / 100: 4 at 0 (limit 8), 2.5 at 50 (5), 1 from 100 on (2)
-    for it, limit, ends in ((0, 8.0, False), (50, 5.0, True), (100, 2.0, True), (900, 2.0, True)):
-        assert env.update_curriculum(it) == {"env/leg_vel_limit": pytest.approx(limit)}
+    # the limit 2 rad/s x scale: 4 -> 8 (not passed), 2.5 -> 5 and 1 -> 2 (passed); off: never
+    for changes, ends in (({"vel_limit_scale": 4.0}, False), ({"vel_limit_scale": 2.5}, True),
+                          ({"vel_limit_scale": 1.0}, True), ({"joint_vel_termination": False}, False)):
+        env.configure(changes)
         env.reset()
         set_state(env, 0, joint_vel=qd)
-        assert env.step(zeros(env))[2].tolist() == [ends], it
+        assert env.step(zeros(env))[2].tolist() == [ends], changes
     env.close()
-    env = make(n=1, weights=(1, 0, 0))
-    assert env.update_curriculum(5) == {}                          # none configured: nothing logged
-    env.close()
-    with pytest.raises(ValueError, match="vel_limit_start"):
-        make(n=1, weights=(1, 0, 0), vel_limit_start=0.0)
-    with pytest.raises(ValueError, match="vel_limit_from"):
-        make(n=1, weights=(1, 0, 0), vel_limit_from=100, vel_limit_iters=100)
-
-
-def test_joint_velocity_curriculum_can_start_late():
-    env = make(n=1, weights=(1, 0, 0), leg_vel_limit=2.0, vel_limit_from=40, vel_limit_start=4.0,
-               vel_limit_iters=100)
-    qd = np.zeros(16)
-    qd[2] = 20.0                                                    # as above: ~6.2 rad/s after the step
-    # no termination before 40; then 4 - 3 * (it - 40) / 60: 4 at 40 (limit 8), 2.5 at 70 (5), 1 from 100
-    for it, limit, ends in ((0, math.inf, False), (39, math.inf, False), (40, 8.0, False),
-                            (70, 5.0, True), (100, 2.0, True)):
-        assert env.update_curriculum(it) == {"env/leg_vel_limit": pytest.approx(limit)}
-        env.reset()
-        set_state(env, 0, joint_vel=qd)
-        assert env.step(zeros(env))[2].tolist() == [ends], it
-    env.close()
+    with pytest.raises(ValueError, match="vel_limit_scale must be > 0"):
+        make(n=1, weights=(1, 0, 0), vel_limit_scale=0.0)
 
 
 def test_two_workers_match_the_in_process_worlds():
@@ -983,10 +922,10 @@ def test_two_workers_match_the_in_process_worlds():
 
 def test_sit_dof_vel_over_the_legs_only_as_table_two_writes_it():
     for legs_only, expect in ((True, 4.0), (False, 404.0)):
-        env = make(n=1, weights=(0, 0, 1), sit_dof_vel_legs_only=legs_only)
+        env = make(n=1, weights=(0, 0, 1), sit_dof_vel_legs_only=legs_only, sit_buffer_s=0.0)
         env.reset()
         (w,) = env.worlds
-        w.sit_step[:], w.sit_buffer_steps = 0, 0                # sitting, past the buffer
+        w.sit_step[:] = 0                                       # sitting, no buffer
         w.qd[:] = 0.0
         w.qd[0, env_aow.WHEEL_JOINTS], w.qd[0, 2] = 10.0, 2.0   # 4 wheels at 10, LF knee at 2 rad/s
         tr = env_aow.Transition(actions=np.zeros((1, 16)), nonfinite=np.zeros(1, bool), ep_step=np.array([5]),
@@ -1031,7 +970,7 @@ def test_terrain_tiles_heights_and_the_base_height_above_them():
     assert ground[0] > 0 and ground[1] == 0
     np.testing.assert_allclose(w.height, w.pos[:, 2] - ground)
     assert 0.4 < w.height[0] < 0.8 and not w.base_c[0]          # on its wheels, on the bumps
-    assert env.update_curriculum(0) == {"env/terrain_level": 2.0}
+    assert env.curriculum_metrics() == {"env/terrain_level": 2.0}
     env.close()
 
 

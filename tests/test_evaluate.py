@@ -259,12 +259,11 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     import json
     config = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())["config"]
     trained = {**config, "env": {**config["env"], "pushes": True, "randomize_friction": True, "terrain": True,
-                                 "walk_prefix_prob": [1.0, 0.75], "task_weights_from": 1200,
-                                 "task_weights_late": [1.0, 2.0, 4.0]}}
+                                 "walk_prefix_prob": [1.0, 0.75]}}
     calm = evaluate.env_config(trained, num_envs=2)
     assert not (calm.pushes or calm.timed_pushes or calm.randomize_friction or calm.randomize_payload or calm.terrain)
     assert calm.walk_prefix_prob == 1.0           # walk -> stand: every robot walks its 2 s first
-    # the duck row's robots, all ducks: the run's late weights (all three tasks) do not apply
+    # the duck row's robots, all ducks
     evaluate.env_aow.check_config(evaluate.env_config(trained, num_envs=2, task_weights=(0.0, 1.0, 0.0)))
     changed = {}
     drive = {"actuator_model": True, "actuator_saturation_nm": 120.0}     # what the run's robot lacks of it

@@ -309,12 +309,9 @@ def assert_pinned_smoke_metrics(rows):
 
 
 @pytest.mark.slow
-def test_a_run_resumed_where_its_worlds_are_new_is_the_run_in_one_piece(tmp_path):
+def test_a_resumed_run_starts_its_robots_afresh(tmp_path):
     # A checkpoint holds the learners, not the simulators' robots: resumed at iteration 2 the
-    # robots start afresh, and iteration 3 differs from the run in one piece. With the robots
-    # per task changed at 2 (task_weights_from) the one-piece run builds new worlds there
-    # too, and the resumed run is the same run: every checkpointed state (networks,
-    # optimisers, normalisers, discriminator buffers, RNG streams) came back.
+    # robots start afresh, and iteration 3 differs from the run in one piece.
     def one_piece_and_resumed(name, *sets):
         run_cli("train", "--preset", "smoke", "--runs-dir", str(tmp_path), "--run-name", name,
                 "--no-eval", "--set", "keep_from=2", *sets)
@@ -331,9 +328,6 @@ def test_a_run_resumed_where_its_worlds_are_new_is_the_run_in_one_piece(tmp_path
         return {k for k, v in rows[0][2].items() if not k.startswith("time/") and rows[1][2][k] != v}
 
     assert "train/reward" in one_piece_and_resumed("plain")
-    # the resumed run built its new worlds before its first iteration, so it logs no new ones then
-    assert one_piece_and_resumed("retasked", "--set", "env.task_weights_from=2",
-                                 "--set", "env.task_weights_late=[1.0, 2.0, 4.0]") == {"env/new_worlds"}
 
 
 @pytest.mark.slow
@@ -475,44 +469,70 @@ def test_prefix_ends_cut_the_returns_that_reach_ppo(tmp_path, monkeypatch):
             assert float(next(csv.DictReader(f))["train/done_rate"]) == 0.0
 
 
-def test_the_loop_sets_the_env_curricula_before_each_iteration_and_logs_them(tmp_path):
+def test_the_loop_applies_the_schedule_before_each_iteration_and_logs_it(tmp_path):
     torch.set_num_threads(1)
     seen = []
 
-    class WithCurriculum(PointMassEnv):
-        def update_curriculum(self, iteration):
-            seen.append((iteration, int(self.t[0])))     # the env's step count when it is called
-            return {"env/limit": 10.0 - iteration}
+    class Configurable(PointMassEnv):
+        def configure(self, changes):
+            seen.append((dict(changes), int(self.t[0])))    # the env's step count when it is told
 
-    cfg = small_config(iterations=3)
-    multiamp.learn(WithCurriculum(8, episode_steps=100), [motion_sampler(0), None], cfg, tmp_path,
+    cfg = small_config(iterations=4)
+    # the preset's 0.5 until iteration 2, then a ramp 0 -> 3 reaching 3 at 5: 0 at 2, 1 at 3
+    cfg.env["sit_buffer_s"] = 0.5
+    cfg.schedule = {2: {"env.sit_buffer_s": {"ramp": [0.0, 3.0], "until": 5}}}
+    multiamp.learn(Configurable(8, episode_steps=100), [motion_sampler(0), None], cfg, tmp_path,
                    progress=False)
     steps = cfg.ppo.num_steps
-    # before the first reset (its episodes start under iteration 0's curricula), then before
+    # before the first reset (its episodes start under iteration 0's settings), then before
     # each roll-out
-    assert seen == [(0, 0), (0, 0), (1, steps), (2, 2 * steps)]
+    assert seen == [({"sit_buffer_s": 0.5}, 0), ({"sit_buffer_s": 0.5}, 0), ({"sit_buffer_s": 0.5}, steps),
+                    ({"sit_buffer_s": 0.0}, 2 * steps), ({"sit_buffer_s": 1.0}, 3 * steps)]
     with open(tmp_path / "metrics.csv") as f:
-        assert [float(r["env/limit"]) for r in csv.DictReader(f)] == [10.0, 9.0, 8.0]
+        assert [float(r["schedule/env.sit_buffer_s"]) for r in csv.DictReader(f)] == [0.5, 0.5, 0.0, 1.0]
 
 
-def test_the_loop_resets_every_robot_where_the_env_built_new_worlds(tmp_path):
-    torch.set_num_threads(1)
-    resets = []
+def test_scheduled_values_by_hand():
+    schedule = {300: {"env.drive_share": {"ramp": [0.0, 1.0], "until": 600}},
+                1200: {"env.sit_buffer_s": 0.5, "env.drive_share": 0.25}}
+    assert multiamp.scheduled(schedule, 299) == {}
+    # (450 - 300) / (600 - 300) = 0.5 of the way from 0 to 1; clipped at 1 past 600
+    assert multiamp.scheduled(schedule, 450) == {"env.drive_share": 0.5}
+    assert multiamp.scheduled(schedule, 900) == {"env.drive_share": 1.0}
+    assert multiamp.scheduled(schedule, 1200) == {"env.drive_share": 0.25, "env.sit_buffer_s": 0.5}
+    assert multiamp.scheduled({"300": schedule[300]}, 450) == {"env.drive_share": 0.5}   # JSON's keys
 
-    class Retasked(PointMassEnv):
-        def update_curriculum(self, iteration):
-            return {"env/new_worlds": float(iteration == 1)}
 
-        def reset(self):
-            resets.append(int(self.t.sum()))              # steps taken since the last reset
-            return super().reset()
+def test_a_schedule_that_cannot_run_is_refused_before_anything_is_built():
+    cases = [({-1: {"env.sit_buffer_s": 0.5}}, "iteration -1 must be an int >= 0"),
+             ({5: {"env.kp": 10.0}}, "env.kp cannot change mid-run"),
+             ({5: {"env.sit_buffer_s": "long"}}, "env.sit_buffer_s='long': expected a float"),
+             ({5: {"env.drive_share": {"ramp": [0.0, 1.0], "until": 5}}}, "a ramp is"),
+             ({5: {"env.drive_share": {"ramp": [0.0], "until": 9}}}, "a ramp is")]
+    for schedule, message in cases:
+        cfg = multiamp.build_config("smoke")[0]
+        cfg.schedule = schedule
+        with pytest.raises(multiamp.ConfigError, match=re.escape(message)):
+            multiamp.check_settings(cfg)
+    # a value in range at its own iteration but not at the ramp's end: env_aow's check, named
+    cfg = multiamp.build_config("smoke")[0]
+    cfg.schedule = {2: {"env.drive_share": {"ramp": [0.0, 2.0], "until": 4}}}
+    with pytest.raises(multiamp.ConfigError, match=re.escape("drive_share must be in [0, 1]")):
+        multiamp.build_aow(cfg)
 
-    cfg = small_config(iterations=3)
-    multiamp.learn(Retasked(8, episode_steps=100), [motion_sampler(0), None], cfg, tmp_path,
-                   progress=False)
-    # the first reset, then the one before iteration 2's roll-out (index 1), after 8 robots x
-    # num_steps steps each of episodes of 100 steps (none ended)
-    assert resets == [0, 8 * cfg.ppo.num_steps]
+
+def test_a_config_saved_with_curricula_loads_as_their_schedule():
+    old = {"actuator_model": True, "actuator_from": 300, "actuator_iters": 600, "joint_vel_termination": True,
+           "vel_limit_from": 600, "vel_limit_start": 2.5, "vel_limit_iters": 1200, "sit_buffer_from": 1200,
+           "sit_buffer_late_s": 0.5, "walk_prefix_prob": [1.0, 0.75], "walk_prefix_from": 1200,
+           "task_weights_from": 0, "task_weights_late": [1.0, 1.0, 5.0]}
+    env, schedule = multiamp.upgrade_curricula(old)
+    assert env == {"actuator_model": True, "drive_share": 0.0, "joint_vel_termination": False,
+                   "walk_prefix_prob": [1.0, 1.0]}
+    paper = multiamp.build_config("paper")[0].schedule
+    assert json.dumps(schedule) == json.dumps(paper)                          # the same entries
+    with pytest.raises(multiamp.ConfigError, match="task_weights_from .* no longer supported"):
+        multiamp.upgrade_curricula({"task_weights_from": 1200})
 
 
 def test_the_walk_tracking_errors_are_averaged_over_the_walk_robots_only():
