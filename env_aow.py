@@ -68,6 +68,7 @@ P = 50 phi columns, C = 57 motion-frame columns.
 from __future__ import annotations
 
 import atexit
+import copy
 import ctypes
 import dataclasses
 import functools
@@ -82,6 +83,7 @@ import traceback
 import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pybullet as pb
@@ -126,34 +128,45 @@ GROUP_GROUND, GROUP_ROBOTS = 1, 2
 WORKER_POLL_S, BUILD_PROGRESS_ROBOTS, PR_SET_PDEATHSIG = 0.5, 1024, 1
 
 
+# ======================================== Settings, grouped by concern (legged_gym's nested
+# config classes). Each default names its source. `--set env.<group>.<name>=...` (multiamp.py).
 @dataclass
-class EnvConfig:
-    """Settings of the AoW environment; each default names its source."""
-    num_envs: int = 64                      # paper 4096 on GPU; a CPU-sized default
-    num_workers: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))  # one per core
-    seed: int = 0                           # same seed and settings: same trajectories
-    task_weights: tuple = (1.0, 1.0, 5.0)   # paper Sec. III: walk, duck, stand-up
-    episode_s: float = 10.0                 # legged_gym 20 s; shortened for CPU roll-outs
+class Commands:
+    """What the robots are told to do."""
     cmd_vx: tuple = (-1.0, 1.0)             # legged_gym lin_vel_x
     cmd_vy: tuple = (0.0, 0.0)              # 0: wheels cannot roll sideways (legged_gym +-1)
     cmd_yaw: tuple = (-1.0, 1.0)            # legged_gym ang_vel_yaw
     cmd_resample_s: float = 10.0            # legged_gym resampling_time
     nav_vx: tuple = (-0.5, 0.5)             # two-wheel driving command (chosen here)
     nav_yaw: tuple = (-0.5, 0.5)            # (chosen here)
+
+
+@dataclass
+class Tasks:
+    """The episodes of the three tasks (Sec. III, III-B)."""
+    episode_s: float = 10.0                 # legged_gym 20 s; shortened for CPU roll-outs
     sit_time_s: tuple = (5.0, 7.0)          # sit command time in a stand-up episode (here)
     sit_buffer_s: float = 1.0               # paper Sec. III-B "predefined time" (chosen)
     walk_prefix_s: tuple = (0.0, 0.0)       # duck/stand-up episodes may start walking (off)
     walk_prefix_vx: float = 0.5             # forward command while walking the prefix
-    walk_prefix_prob: tuple = (1.0, 1.0)    # share of duck, stand-up episodes that walk first (the rest: the command
-                                            # at step 0); one number: both
+    walk_prefix_prob: tuple = (1.0, 1.0)    # share of duck, stand-up episodes that walk first (the
+                                            # rest: the command at step 0); one number: both
     table_clearance: float = 0.62           # duck table underside, chosen below the trunk top (0.73 m)
     table_size: tuple = (0.8, 1.2, 0.05)    # x length, y width, thickness (m), chosen
     table_dist: tuple = (1.0, 1.5)          # base -> table front at reset (m), chosen
     goal_behind: float = 0.6                # goal x = table back + this (m), chosen
     duck_cmd_vx: float = 0.0                # > 0: duck robots see the command (this, 0, 0) until
-                                            # past the goal, and get Table I's tracking terms (not
-                                            # in the paper, chosen)
+                                            # past the goal, and get Table I's tracking terms (chosen)
     table_terminates: bool = True           # touching the table ends the episode
+    hop_limit_m: float = 0.0                # > 0: a stand-up with both hind wheels this far off the
+                                            # ground before the sit command fails (a hop, not a roll)
+    reset_joint_noise: float = 0.1          # U(+-) rad on the leg joints around q0 (chosen)
+    reset_vel_noise: float = 0.1            # U(+-) m/s, rad/s on the base velocity (chosen)
+
+
+@dataclass
+class Control:
+    """Actions to torques: the legs' PD, the wheels' motors, Sec. III-C's drive model."""
     kp: float = 80.0                        # legged_gym anymal_c stiffness
     kd: float = 2.0                         # legged_gym anymal_c damping
     action_scale: float = 0.5               # legged_gym anymal_c
@@ -169,9 +182,12 @@ class EnvConfig:
     drive_share: float = 1.0                # share of new episodes with the drive model (a schedule ramps it)
     leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps joint speeds here (rad/s), the
                                             # wheels' too (one limit per body); 0: its default, 100 rad/s
+
+
+@dataclass
+class Disturbances:
+    """Sec. III-C: the joint-velocity termination, pushes, and legged_gym's randomisation."""
     joint_vel_termination: bool = True      # paper Sec. III-C
-    hop_limit_m: float = 0.0                # > 0: a stand-up with both hind wheels this far off the
-                                            # ground before the sit command fails (a hop, not a roll)
     leg_vel_limit: float = 20.0             # chosen: the URDF's 7.5 ends 85 % of random-action steps
     wheel_vel_limit: float = 30.0           # robot/README.md
     vel_limit_scale: float = 1.0            # the limits x this (a schedule loosens them early on)
@@ -184,43 +200,207 @@ class EnvConfig:
     timed_push_alpha_min_deg: float = 20.0  # ... to this: the robot braking to balance (chosen)
     timed_push_prob: float = 0.5            # per stand-up episode (chosen: half stand up unkicked)
     timed_push_vel: float = 0.5             # m/s (chosen: half the random kick)
-    sit_dof_vel_legs_only: bool = False     # Table II's r_dof_vel over the 12 leg joints (D16: all 16)
-    terrain: bool = False                   # Sec. III-C: walk robots on rough tiles (World._build_terrain)
-    terrain_levels: int = 10                # legged_gym num_rows
-    terrain_tile_m: float = 8.0             # legged_gym terrain_length
-    terrain_bump_m: float = 0.05            # bump amplitude of the hardest level (legged_gym's rough 0.05)
-    terrain_curriculum: bool = True         # Rudin et al.: up a level after a long walk, down after a short one
-    terrain_start_level: int = 5            # legged_gym max_init_terrain_level (curriculum off: every robot's)
     randomize_friction: bool = False        # wheels' friction, drawn per episode
     friction_range: tuple = (0.5, 1.25)     # legged_gym
     randomize_payload: bool = False         # mass added to the base, per episode
     payload_range: tuple = (-5.0, 5.0)      # legged_gym added_mass_range (kg)
     payload_kg: float = 0.0                 # the mass added when not randomized (no random draw)
-    reset_joint_noise: float = 0.1          # U(+-) rad on the leg joints around q0 (chosen)
-    reset_vel_noise: float = 0.1            # U(+-) m/s, rad/s on the base velocity (chosen)
-    # Table I / II, and `table` (not in the paper, 0 here): 1 while a duck robot touches its
-    # table, for training with table_terminates off. dof_acc -1e-4 (legged_gym -2.5e-7)
-    # dominates the early rewards
-    weights: dict = field(default_factory=lambda: dict(     # in the order of TERMS
-        torque=-1e-4, dof_vel=-1e-4, dof_acc=-1e-4, lin_vel=1.5, ang_vel=1.5, duck=2.0, table=0.0,
-        alpha=2.0, height=3.0, feet=-2.0, wheels=-0.003, shoulder=-1.0, stand_pose=1.0,
-        track_lin=2.0, track_ang=2.0, un_stand=-3.0, sit_down=2.65, sit_dof_vel=-0.015,
-        sit_dof_pos=3.0))
-    reward_dt_scale: bool = True            # legged_gym multiplies reward scales by dt
+
+
+@dataclass
+class Terrain:
+    """Sec. III-C's rough terrain for the walk robots (World._build_terrain)."""
+    on: bool = False                        # off: every robot on the plane
+    levels: int = 10                        # legged_gym num_rows
+    tile_m: float = 8.0                     # legged_gym terrain_length
+    bump_m: float = 0.05                    # bump amplitude of the hardest level (legged_gym's rough 0.05)
+    curriculum: bool = True                 # Rudin et al.: up a level after a long walk, down after a short one
+    start_level: int = 5                    # legged_gym max_init_terrain_level (curriculum off: every robot's)
+
+
+# Tables I and II, one row a term: its default weight, where it applies (World._reward_masks)
+# and its unweighted value, of the reward inputs x (World._reward_inputs). `table` (not in the
+# paper, 0 here): 1 while a duck robot touches its table, for training with table_terminates
+# off. dof_acc -1e-4 (legged_gym -2.5e-7) dominates the early rewards. Signs: the tables omit
+# the tracking terms' minus (exp(-e^2 / 0.25)) and write the duck term as e^{+0.8|.|}, which
+# would grow with the distance; f: a front wheel on the ground, s: standing (both 0/1).
+REWARD_TERMS = {
+    # Table I: every task, all 16 joints (tau: 12 leg PD + 4 wheel motor torques)
+    "torque":      (-1e-4, "awake",    lambda x: np.sum(x.tau ** 2, 1)),
+    "dof_vel":     (-1e-4, "awake",    lambda x: np.sum(x.qd ** 2, 1)),
+    "dof_acc":     (-1e-4, "awake",    lambda x: np.sum(((x.qd - x.qd_prev) / x.dt) ** 2, 1)),
+    "lin_vel":     (1.5,   "walking",  lambda x: np.exp(-np.sum((x.cmd[:, :2] - x.lin_b[:, :2]) ** 2, 1) / 0.25)),
+    "ang_vel":     (1.5,   "walking",  lambda x: np.exp(-(x.cmd[:, 2] - x.ang_b[:, 2]) ** 2 / 0.25)),
+    "duck":        (2.0,   "ducking",  lambda x: np.exp(-0.8 * np.abs(x.goal_dx))),
+    "table":       (0.0,   "ducking",  lambda x: x.table_c.astype(float)),
+    # Table II, the stand-up: (pi/2 - alpha) / (pi/2), p_z, f, sum qd_fw^2 (1 - f), ...
+    "alpha":       (2.0,   "standing_up", lambda x: (math.pi / 2 - x.alpha) / (math.pi / 2)),
+    "height":      (3.0,   "standing_up", lambda x: x.height),
+    "feet":        (-2.0,  "standing_up", lambda x: x.front),
+    "wheels":      (-0.003, "standing_up", lambda x: np.sum(x.qd[:, FRONT_WHEELS] ** 2, 1) * (1 - x.front)),
+    "shoulder":    (-1.0,  "standing_up", lambda x: np.sum(x.q[:, HAA] ** 2, 1)),
+    "stand_pose":  (1.0,   "standing_up", lambda x: np.exp(-0.1 * np.sum((x.q[:, HIND_LEG] - Q0[HIND_LEG]) ** 2, 1))),
+    # navigation on two wheels, exp(-4 ||.||^2) s: the base z axis points backwards, x is the yaw axis
+    "track_lin":   (2.0,   "navigating", lambda x: np.exp(-4 * (x.cmd[:, 0] + x.lin_b[:, 2]) ** 2) * x.standing),
+    "track_ang":   (2.0,   "navigating", lambda x: np.exp(-4 * (x.cmd[:, 2] - x.ang_b[:, 0]) ** 2) * x.standing),
+    # the sit-down, after its buffer: exp(-0.5 ||q0 - q||^2) alpha / (pi/2) with q without wheels
+    "un_stand":    (-3.0,  "sitting",  lambda x: np.maximum((math.pi / 2 - x.alpha) / (math.pi / 2) * 3, 0)),
+    "sit_down":    (2.65,  "sitting",  lambda x: np.minimum(x.alpha, math.pi / 2) / (math.pi / 2)),
+    "sit_dof_vel": (-0.015, "sitting", lambda x: np.sum(x.qd[:, x.sit_joints] ** 2, 1)),
+    "sit_dof_pos": (3.0,   "sitting",  lambda x: np.exp(-0.5 * np.sum((Q0_LEG - x.q[:, LEG_JOINTS]) ** 2, 1))
+                    * x.alpha / (math.pi / 2)),
+}
+TERMS = tuple(REWARD_TERMS)                                   # the reward terms, in order
+# the weights as settings, env.rewards.<term>, with two switches
+Rewards = dataclasses.make_dataclass("Rewards", [(name, float, field(default=row[0])) for name, row in
+                                                 REWARD_TERMS.items()] + [
+    ("dt_scale", bool, field(default=True)),                  # legged_gym multiplies reward scales by dt
+    ("sit_dof_vel_legs_only", bool, field(default=False))])   # Table II's r_dof_vel over the 12 leg
+                                                              # joints (D16: all 16)
+
+
+@dataclass
+class Sim:
+    """Bullet and the worker processes."""
     solver_iterations: int = 20             # chosen: fewer let the robot sag
     wheel_friction: float = 1.0             # chosen, x ground 1.0: Bullet's 0.5 x 0.5 lets the legs splay
     robots_per_world: int = 32              # chosen: Bullet's solver slows past ~32 per world
+    num_workers: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))  # one per core
     worker_timeout_s: float = 120.0         # a worker silent this long is hung (a step of 128 robots
                                             # takes ~0.1 s); its build gets this (at least
                                             # BUILD_TIMEOUT_MIN_S) once more per 256 robots
-                                            # (~10 ms a robot, slower on a busy machine)
+
+
+GROUPS = {"commands": Commands, "tasks": Tasks, "control": Control, "disturb": Disturbances,
+          "terrain": Terrain, "rewards": Rewards, "sim": Sim}
+
+
+@dataclass
+class EnvConfig:
+    """Settings of the AoW environment: three of the run, the rest in GROUPS."""
+    num_envs: int = 64                      # paper 4096 on GPU; a CPU-sized default
+    seed: int = 0                           # same seed and settings: same trajectories
+    task_weights: tuple = (1.0, 1.0, 5.0)   # paper Sec. III: walk, duck, stand-up
+    commands: Commands = field(default_factory=Commands)
+    tasks: Tasks = field(default_factory=Tasks)
+    control: Control = field(default_factory=Control)
+    disturb: Disturbances = field(default_factory=Disturbances)
+    terrain: Terrain = field(default_factory=Terrain)
+    rewards: Rewards = field(default_factory=Rewards)
+    sim: Sim = field(default_factory=Sim)
+
+
+GROUP_OF = {f.name: group for group, kind in GROUPS.items() for f in dataclasses.fields(kind)}
+# settings by their names before the grouping (configs saved then): name -> group.name
+LEGACY = {**{name: f"{group}.{name}" for name, group in GROUP_OF.items()},
+          "terrain": "terrain.on", "terrain_levels": "terrain.levels", "terrain_tile_m": "terrain.tile_m",
+          "terrain_bump_m": "terrain.bump_m", "terrain_curriculum": "terrain.curriculum",
+          "terrain_start_level": "terrain.start_level", "reward_dt_scale": "rewards.dt_scale"}
+
+
+def with_settings(cfg: EnvConfig, **settings) -> EnvConfig:
+    """A copy of cfg with settings changed: num_envs, seed, task_weights; a group as a dict of
+    its fields; a field by its name alone (unique over the groups) or by its name before the
+    grouping (LEGACY); `weights`, the old dict of reward weights. A ValueError names the rest."""
+    cfg = copy.deepcopy(cfg)
+    for key, value in settings.items():
+        if key in ("num_envs", "seed", "task_weights"):
+            setattr(cfg, key, value)
+        elif key in GROUPS and isinstance(value, dict) or key == "weights":
+            group = getattr(cfg, "rewards" if key == "weights" else key)
+            for name, v in value.items():
+                if not hasattr(group, name):
+                    raise ValueError(f"EnvConfig: {key} has no setting {name!r}")
+                setattr(group, name, v)
+        elif key in LEGACY:
+            group, name = LEGACY[key].split(".")
+            setattr(getattr(cfg, group), name, value)
+        else:
+            raise ValueError(f"EnvConfig: no setting named {key!r}")
+    return cfg
+
+
+def regrouped(changes: dict) -> dict:
+    """{"group.name": value} -> {group: {name: value}}, with_settings' group form."""
+    out = {}
+    for key, value in changes.items():
+        group, name = key.split(".")
+        out.setdefault(group, {})[name] = value
+    return out
+
+
+def env_config(**settings) -> EnvConfig:
+    """EnvConfig's defaults with settings (with_settings' forms): env_config(num_envs=8, kp=40.0)."""
+    return with_settings(EnvConfig(), **settings)
+
+
+def flat_settings(cfg: EnvConfig) -> dict:
+    """Every setting as "group.name" -> value (num_envs, seed, task_weights by their names)."""
+    out = {}
+    for key, value in dataclasses.asdict(cfg).items():
+        out.update({f"{key}.{k}": v for k, v in value.items()} if isinstance(value, dict) else {key: value})
+    return out
+
+
+
+
+def upgrade_settings(env: dict) -> tuple:
+    """config.json's env settings -> (group -> {name: value}, a schedule). A config saved before
+    the grouping names settings flat: each goes to its group (env_aow.LEGACY), the old reward
+    weights to rewards, and the curriculum settings become the schedule they amount to (the
+    same values at every iteration). A ValueError names what cannot be mapped."""
+    if all(key in GROUPS and isinstance(value, dict) for key, value in env.items()):
+        return env, {}
+    env, schedule = dict(env), {}
+    pop = lambda *keys: [env.pop(k, 0) for k in keys]            # noqa: E731  (0: off)
+    if pop("task_weights_from")[0]:
+        raise ValueError("env.task_weights_from (late task weights) is no longer supported; "
+                          "such a run cannot be loaded")
+    env.pop("task_weights_late", None)
+    start, end = pop("actuator_from", "actuator_iters")
+    if end and env.get("actuator_model"):             # the drive in a share of new episodes 0 -> 1
+        env["drive_share"] = 0.0
+        schedule.setdefault(start, {})["env.control.drive_share"] = {"ramp": [0.0, 1.0], "until": end}
+    start, end, loose = pop("vel_limit_from", "vel_limit_iters", "vel_limit_start")
+    if end and env.get("joint_vel_termination"):      # none before start, then loose -> x 1
+        env["joint_vel_termination"] = start == 0
+        schedule.setdefault(start, {}).update({"env.disturb.joint_vel_termination": True,
+                                               "env.disturb.vel_limit_scale": {"ramp": [loose, 1.0], "until": end}})
+    start, late = pop("sit_buffer_from", "sit_buffer_late_s")
+    if start:
+        schedule.setdefault(start, {})["env.tasks.sit_buffer_s"] = late
+    if start := pop("walk_prefix_from")[0]:           # every one walking first before start
+        schedule.setdefault(start, {})["env.tasks.walk_prefix_prob"] = env["walk_prefix_prob"]
+        env["walk_prefix_prob"] = [1.0, 1.0]
+    if unknown := sorted(set(env) - set(LEGACY) - {"weights"}):
+        raise ValueError(f"env settings {unknown} are no longer known; such a run cannot be loaded")
+    nested = {"rewards": dict(env.pop("weights", {}))}
+    for key, value in env.items():
+        group, name = LEGACY[key].split(".")
+        nested.setdefault(group, {})[name] = value
+    return nested, schedule
+
+
+def scheduled(schedule: dict, it: int) -> dict:
+    """The env settings a schedule sets at iteration it (dotted key -> value): each key's entry
+    of the latest iteration <= it; a ramp goes linearly from a at its iteration to b at until."""
+    out = {}
+    for start in sorted(schedule, key=int):
+        if int(start) > it:
+            break
+        for key, value in schedule[start].items():
+            if isinstance(value, dict):
+                (a, b), end = value["ramp"], value["until"]
+                value = a + (b - a) * min(1.0, max(0.0, (it - int(start)) / (end - int(start))))
+            out[key] = value
+    return out
 
 
 # what a schedule (multiamp.py) may change between iterations: each is read at every step or reset
-SCHEDULABLE = {"drive_share", "vel_limit_scale", "joint_vel_termination", "sit_buffer_s", "walk_prefix_prob"}
+SCHEDULABLE = {"control.drive_share", "disturb.vel_limit_scale", "disturb.joint_vel_termination",
+               "tasks.sit_buffer_s", "tasks.walk_prefix_prob"}
 OBS_SCALES = np.concatenate([[2.0] * 3, [0.25] * 3, [1.0] * 3, [2.0, 2.0, 0.25], [1.0] * 12,
                              [0.05] * 16, [1.0] * 16, [1.0] * NUM_STYLES, [1.0] * 3])  # (O,)
-TERMS = tuple(EnvConfig().weights)                            # the reward terms, in order
 
 
 def rot_matrix(quat: np.ndarray) -> np.ndarray:
@@ -237,40 +417,6 @@ def alpha_angle(rot: np.ndarray) -> np.ndarray:
     """alpha = angle(base x axis, world z axis): pi/2 on four wheels, 0 standing on the hind
     wheels; base x in world is rot[:, :, 0]. (n,)"""
     return np.arccos(np.clip(rot[:, 2, 0], -1.0, 1.0))
-
-
-def table1_terms(tau, qd, qd_prev, dt, cmd, lin_b, ang_b, goal_dx):
-    """Table I, unweighted. All tasks, over all 16 joints (tau: 12 leg PD + 4 wheel motor
-    torques): ||tau||^2, ||qd||^2, ||qdd||^2 with qdd = (qd - qd_prev) / dt. Locomotion:
-    exp(-||v_cmd,xy - v_xy||^2 / 0.25), exp(-(w_cmd - w_z)^2 / 0.25) (the table omits the minus
-    signs). Ducking: exp(-0.8 |x_goal - x|) (the table's e^{+0.8|.|} grows with the distance)."""
-    return {"torque": np.sum(tau**2, 1), "dof_vel": np.sum(qd**2, 1),
-            "dof_acc": np.sum(((qd - qd_prev) / dt) ** 2, 1),
-            "lin_vel": np.exp(-np.sum((cmd[:, :2] - lin_b[:, :2]) ** 2, 1) / 0.25),
-            "ang_vel": np.exp(-(cmd[:, 2] - ang_b[:, 2]) ** 2 / 0.25),
-            "duck": np.exp(-0.8 * np.abs(goal_dx))}
-
-
-def table2_terms(alpha, height, front, standing, q, qd, cmd, lin_b, ang_b):
-    """Table II stand-up, navigation and sit-down terms, unweighted. front: Table II's f (a
-    front wheel on the ground), standing: its s; (n,) 0/1 floats."""
-    f, s = front, standing                                       # the table's symbols
-    return {
-        "alpha": (math.pi / 2 - alpha) / (math.pi / 2),           # (pi/2 - alpha) / (pi/2)
-        "height": height,                                        # p_z
-        "feet": f,                                               # f
-        "wheels": np.sum(qd[:, FRONT_WHEELS] ** 2, 1) * (1 - f),  # sum qd_fw^2 (1 - f)
-        "shoulder": np.sum(q[:, HAA] ** 2, 1),                    # ||q_shoulder||^2
-        "stand_pose": np.exp(-0.1 * np.sum((q[:, HIND_LEG] - Q0[HIND_LEG]) ** 2, 1)),
-        # exp(-4 ||xdot_des + pdot_local,z||^2) s: standing, the base z axis points backwards
-        "track_lin": np.exp(-4 * (cmd[:, 0] + lin_b[:, 2]) ** 2) * s,
-        # exp(-4 ||w_des - w_local,x||^2) s: standing, the base x axis is the yaw axis
-        "track_ang": np.exp(-4 * (cmd[:, 2] - ang_b[:, 0]) ** 2) * s,
-        "un_stand": np.maximum((math.pi / 2 - alpha) / (math.pi / 2) * 3, 0),
-        "sit_down": np.minimum(alpha, math.pi / 2) / (math.pi / 2),
-        "sit_dof_vel": np.sum(qd**2, 1),
-        # exp(-0.5 ||q0 - q||^2) alpha / (pi/2), q without wheels
-        "sit_dof_pos": np.exp(-0.5 * np.sum((Q0_LEG - q[:, LEG_JOINTS]) ** 2, 1)) * alpha / (math.pi / 2)}
 
 
 def task_shares(x) -> np.ndarray:
@@ -298,29 +444,27 @@ def check_config(cfg: EnvConfig) -> None:
     for bad, msg in ((w.shape != (NUM_TASKS,), "task_weights needs 3 weights (walk, duck, standup)"),
                      ((w < 0).any() or w.sum() <= 0, "task_weights must be >= 0, not all zero"),
                      (cfg.num_envs < (w > 0).sum(), "num_envs is below the number of weighted tasks"),
-                     (not 0 <= cfg.num_workers <= cfg.num_envs, "num_workers must be in [0, num_envs]"),
-                     (w.shape == (NUM_TASKS,) and w[TASK_STANDUP] > 0 and cfg.walk_prefix_s[1]
-                      + cfg.sit_time_s[1] + cfg.sit_buffer_s >= cfg.episode_s,
+                     (not 0 <= cfg.sim.num_workers <= cfg.num_envs, "num_workers must be in [0, num_envs]"),
+                     (w.shape == (NUM_TASKS,) and w[TASK_STANDUP] > 0 and cfg.tasks.walk_prefix_s[1]
+                      + cfg.tasks.sit_time_s[1] + cfg.tasks.sit_buffer_s >= cfg.tasks.episode_s,
                       "walk prefix + sit time + buffer >= episode_s"),
-                     (cfg.sit_buffer_s < 0, "sit_buffer_s must be >= 0"),
-                     (set(cfg.weights) != set(TERMS), f"weights must name exactly the terms {TERMS}"),
-                     (cfg.leg_speed_cap < 0, "leg_speed_cap must be >= 0 (0: Bullet's own 100 rad/s)"),
-                     (cfg.hop_limit_m < 0, "hop_limit_m must be >= 0 (0: off)"),
-                     (cfg.push_interval_s < 0.02, "push_interval_s must be at least one policy step (0.02 s)"),
-                     (not 0 <= cfg.timed_push_prob <= 1, "timed_push_prob must be in [0, 1]"),
-                     (not shares_ok(cfg.walk_prefix_prob),
+                     (cfg.tasks.sit_buffer_s < 0, "sit_buffer_s must be >= 0"),
+                     (cfg.control.leg_speed_cap < 0, "leg_speed_cap must be >= 0 (0: Bullet's own 100 rad/s)"),
+                     (cfg.tasks.hop_limit_m < 0, "hop_limit_m must be >= 0 (0: off)"),
+                     (cfg.disturb.push_interval_s < 0.02, "push_interval_s must be at least one policy step (0.02 s)"),
+                     (not 0 <= cfg.disturb.timed_push_prob <= 1, "timed_push_prob must be in [0, 1]"),
+                     (not shares_ok(cfg.tasks.walk_prefix_prob),
                       "walk_prefix_prob needs 1 or 2 shares (duck, standup) in [0, 1]"),
-                     (not 0 <= cfg.timed_push_alpha_min_deg < cfg.timed_push_alpha_deg <= 90,
+                     (not 0 <= cfg.disturb.timed_push_alpha_min_deg < cfg.disturb.timed_push_alpha_deg <= 90,
                       "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),
-                     (cfg.vel_limit_scale <= 0 or cfg.vel_limit_steps < 1,
+                     (cfg.disturb.vel_limit_scale <= 0 or cfg.disturb.vel_limit_steps < 1,
                       "vel_limit_scale must be > 0 and vel_limit_steps >= 1"),
-                     (cfg.actuator_saturation_nm < 0 or cfg.actuator_speed_rad_s <= 0,
+                     (cfg.control.actuator_saturation_nm < 0 or cfg.control.actuator_speed_rad_s <= 0,
                       "actuator_saturation_nm must be >= 0 (0: no torque-speed curve), actuator_speed_rad_s > 0"),
-                     (not 0 <= cfg.drive_share <= 1, "drive_share must be in [0, 1]"),
-                     (cfg.terrain and not (cfg.terrain_levels >= 1 and 0 <= cfg.terrain_start_level < cfg.terrain_levels
-                                           and cfg.terrain_tile_m >= 2 and cfg.terrain_bump_m >= 0),
-                      "terrain needs terrain_levels >= 1, 0 <= terrain_start_level < terrain_levels, "
-                      "terrain_tile_m >= 2, terrain_bump_m >= 0")):
+                     (not 0 <= cfg.control.drive_share <= 1, "drive_share must be in [0, 1]"),
+                     (cfg.terrain.on and not (cfg.terrain.levels >= 1 and 0 <= cfg.terrain.start_level < cfg.terrain.levels
+                                           and cfg.terrain.tile_m >= 2 and cfg.terrain.bump_m >= 0),
+                      "terrain needs levels >= 1, 0 <= start_level < levels, tile_m >= 2, bump_m >= 0")):
         if bad:
             raise ValueError(f"EnvConfig: {msg} (task_weights {cfg.task_weights}, num_envs {cfg.num_envs})")
 
@@ -437,14 +581,14 @@ class World:
                                                       np.random.SeedSequence(seed).spawn(3))
         self.n, self.dt = len(ids), self.PHYS_DT * self.DECIMATION
         # the configured durations in policy steps
-        self.max_steps = int(round(cfg.episode_s / self.dt))
-        self.resample_every = int(round(cfg.cmd_resample_s / self.dt))
-        self.push_every = int(round(cfg.push_interval_s / self.dt))
+        self.max_steps = int(round(cfg.tasks.episode_s / self.dt))
+        self.resample_every = int(round(cfg.commands.cmd_resample_s / self.dt))
+        self.push_every = int(round(cfg.disturb.push_interval_s / self.dt))
         self.p = Bullet()
         self.terrain, self.level = None, np.zeros(self.n, int)      # level: of the walk robots' tiles
         self._build_scene()
         self._allocate_state()
-        if cfg.terrain:
+        if cfg.terrain.on:
             self._build_terrain(terrain_rng)
         # init_frames: task -> (frames (F, C), prob) of reference-state init
         self.init_frames = {}
@@ -456,7 +600,7 @@ class World:
         """Solver settings, the ground plane, the robots on a grid and the duck robots' tables."""
         p, cfg = self.p, self.cfg
         p.setGravity(0, 0, -9.81)
-        p.setPhysicsEngineParameter(fixedTimeStep=self.PHYS_DT, numSolverIterations=cfg.solver_iterations,
+        p.setPhysicsEngineParameter(fixedTimeStep=self.PHYS_DT, numSolverIterations=cfg.sim.solver_iterations,
                                     enableConeFriction=0)    # pyramid friction: ~30 % faster
         self.plane = p.createMultiBody(0, p.createCollisionShape(pb.GEOM_PLANE))
         p.changeDynamics(self.plane, -1, lateralFriction=1.0)
@@ -476,7 +620,7 @@ class World:
         if self.tasks[robot] == TASK_DUCK:
             # the j-th duck robot's table is in group 4 << j % 29: only robots touch it
             group = self.table_group[robot] = 1 << (2 + int((self.tasks[:robot] == TASK_DUCK).sum()) % 29)
-            self.tables[robot] = duck_table(p.cid, self.cfg.table_size)
+            self.tables[robot] = duck_table(p.cid, self.cfg.tasks.table_size)
             p.setCollisionFilterGroupMask(int(self.tables[robot]), -1, group, GROUP_ROBOTS)
         self._set_up_body(robot, body)
         return body
@@ -491,9 +635,9 @@ class World:
         # a drive at its speed limit: no faster, whatever the torque. Set on the leg joints, but
         # Bullet keeps ONE such limit per body (btMultiBody's max coordinate velocity): the
         # wheels are held at it too
-        if self.cfg.leg_speed_cap > 0:
+        if self.cfg.control.leg_speed_cap > 0:
             for joint in LEG_JOINTS.tolist():
-                p.changeDynamics(body, joint, maxJointVelocity=self.cfg.leg_speed_cap)
+                p.changeDynamics(body, joint, maxJointVelocity=self.cfg.control.leg_speed_cap)
         # TORQUE_CONTROL needs Bullet's default velocity motors switched off first
         p.setJointMotorControlArray(body, ALL_JOINTS, pb.VELOCITY_CONTROL, forces=[0] * 16)
 
@@ -521,7 +665,7 @@ class World:
         self.next_push, self.timed_armed, self.alpha_prev = np.zeros(n, int), np.zeros(n, bool), np.zeros(n)
         self.cmd_base, self.goal_x, self.table_x = np.zeros((n, 3)), np.zeros(n), np.zeros((n, 2))
         self.last_a, self.qd_prev, self.tau = np.zeros((3, n, 16))
-        self.drive_hist = np.tile(Q0_LEG, (cfg.actuator_latency_steps + 1, n, 1))   # targets, newest first
+        self.drive_hist = np.tile(Q0_LEG, (cfg.control.actuator_latency_steps + 1, n, 1))   # targets, newest first
         self.drive_tau = np.zeros((n, 12))
         self.drive_on = np.ones(n, bool)                # this episode with the drive model (curriculum)
         self.pos, self.lin_w, self.ang_w = np.zeros((3, n, 3))              # world frame
@@ -543,17 +687,17 @@ class World:
         each other); duck and stand-up robots stay on the flat plane (chosen: their skills are
         not locomotion). A level is drawn in 0..terrain_start_level (curriculum off: that level)."""
         cfg, res = self.cfg, 0.1
-        cells = int(round(cfg.terrain_tile_m / res))
-        coarse = int(round(cfg.terrain_tile_m / 0.5)) + 1
+        cells = int(round(cfg.terrain.tile_m / res))
+        coarse = int(round(cfg.terrain.tile_m / 0.5)) + 1
         fine = np.linspace(0, coarse - 1, cells)
         tiles = []
-        for k in range(cfg.terrain_levels):
-            amp = cfg.terrain_bump_m * k / max(cfg.terrain_levels - 1, 1)
+        for k in range(cfg.terrain.levels):
+            amp = cfg.terrain.bump_m * k / max(cfg.terrain.levels - 1, 1)
             lattice = rng.uniform(-amp, amp, (coarse, coarse))
             rows = np.array([np.interp(fine, np.arange(coarse), row) for row in lattice])       # (coarse, cells)
             tiles.append(np.array([np.interp(fine, np.arange(coarse), col) for col in rows.T]).T + amp)
         self.heights = np.concatenate(tiles, 0)                     # (levels x cells, cells), x then y
-        self.terrain_x0 = -cfg.terrain_tile_m * cfg.terrain_levels - 10.0   # left of the grid (x < 0)
+        self.terrain_x0 = -cfg.terrain.tile_m * cfg.terrain.levels - 10.0   # left of the grid (x < 0)
         nx, ny = self.heights.shape
         shape = self.p.createCollisionShape(pb.GEOM_HEIGHTFIELD, meshScale=[res, res, 1.0],
                                             heightfieldData=self.heights.flatten(order="F").tolist(),
@@ -563,14 +707,14 @@ class World:
         self.terrain = self.p.createMultiBody(0, shape, basePosition=centre)
         self.p.changeDynamics(self.terrain, -1, lateralFriction=1.0)
         self.p.setCollisionFilterGroupMask(self.terrain, -1, GROUP_GROUND, 0x7FFFFFFF)
-        top = cfg.terrain_start_level
-        self.level = np.where(self.tasks == TASK_WALK, rng.integers(0, top + 1, self.n) if cfg.terrain_curriculum
+        top = cfg.terrain.start_level
+        self.level = np.where(self.tasks == TASK_WALK, rng.integers(0, top + 1, self.n) if cfg.terrain.curriculum
                               else top, 0)
         self._index_bodies()
 
     def tile_centre(self, level) -> np.ndarray:
         """The world position of a level's tile centre, on the plane's z = 0. (3,)"""
-        return np.array([self.terrain_x0 + (level + 0.5) * self.cfg.terrain_tile_m, self.cfg.terrain_tile_m / 2, 0.0])
+        return np.array([self.terrain_x0 + (level + 0.5) * self.cfg.terrain.tile_m, self.cfg.terrain.tile_m / 2, 0.0])
 
     def ground_height(self, xy: np.ndarray) -> np.ndarray:
         """The ground's height under world points xy (n, 2): bilinear in the heightfield, 0 off
@@ -604,9 +748,9 @@ class World:
         walk = tr.ended[self.tasks[tr.ended] == TASK_WALK]
         far = np.linalg.norm(self.pos[walk, :2] - self.origin[walk, :2], axis=1)
         asked = np.linalg.norm(self.cmd_base[walk, :2], axis=1) * self.ep_step[walk] * self.dt
-        up = far > self.cfg.terrain_tile_m / 2
+        up = far > self.cfg.terrain.tile_m / 2
         down = ((far < 0.5 * asked) | tr.failed[walk]) & ~up
-        self.level[walk] = np.clip(self.level[walk] + up - down, 0, self.cfg.terrain_levels - 1)
+        self.level[walk] = np.clip(self.level[walk] + up - down, 0, self.cfg.terrain.levels - 1)
 
     def terrain_levels(self) -> np.ndarray:
         """The tile levels of this world's walk robots."""
@@ -677,8 +821,8 @@ class World:
         """(vx, vy, yaw) in the observation after ep_step steps. (n, 3)"""
         cmd = self.cmd_base.copy()
         cmd[(self.tasks == TASK_STANDUP) & (ep_step >= self.sit_step)] = 0.0   # navigation ends on "sit"
-        cmd[(self.tasks == TASK_DUCK) & (self.pos[:, 0] < self.goal_x), 0] = self.cfg.duck_cmd_vx
-        cmd[ep_step < self.prefix] = (self.cfg.walk_prefix_vx, 0.0, 0.0)
+        cmd[(self.tasks == TASK_DUCK) & (self.pos[:, 0] < self.goal_x), 0] = self.cfg.tasks.duck_cmd_vx
+        cmd[ep_step < self.prefix] = (self.cfg.tasks.walk_prefix_vx, 0.0, 0.0)
         return cmd
 
     def _sample_commands(self, idx):
@@ -686,8 +830,8 @@ class World:
         c, u = self.cfg, self.rng.uniform
         for robot in idx:
             # five draws for every robot, whatever its task: later draws do not depend on it
-            walk = (u(*c.cmd_vx), u(*c.cmd_vy), u(*c.cmd_yaw))
-            navigate = (u(*c.nav_vx), 0, u(*c.nav_yaw))
+            walk = (u(*c.commands.cmd_vx), u(*c.commands.cmd_vy), u(*c.commands.cmd_yaw))
+            navigate = (u(*c.commands.nav_vx), 0, u(*c.commands.nav_yaw))
             by_task = {TASK_WALK: walk, TASK_DUCK: (0, 0, 0), TASK_STANDUP: navigate}
             self.cmd_base[robot] = by_task[self.tasks[robot]]
 
@@ -716,8 +860,8 @@ class World:
         self.qd_prev[idx], self.alpha_prev[idx] = self.qd[idx], self.alpha[idx]
         # the first random push at a random step of the first interval: robots kicked out of phase
         self.next_push[idx] = self.push_rng.integers(1, self.push_every + 1, len(idx))
-        self.timed_armed[idx] = self.push_rng.random(len(idx)) < self.cfg.timed_push_prob
-        self.drive_on[idx] = self.drive_rng.random(len(idx)) < self.cfg.drive_share   # all at share 1
+        self.timed_armed[idx] = self.push_rng.random(len(idx)) < self.cfg.disturb.timed_push_prob
+        self.drive_on[idx] = self.drive_rng.random(len(idx)) < self.cfg.control.drive_share   # all at share 1
         return self._obs()
 
     def _reset_robot(self, robot):
@@ -742,8 +886,8 @@ class World:
             lin, ang = rot @ f[cols["lin_vel_b"]], rot @ f[cols["ang_vel_b"]]
         else:
             quat, z, qd = np.array([0.0, 0, 0, 1]), 0.0, np.zeros(16)
-            q = Q0 + r.uniform(-1, 1, 16) * self.cfg.reset_joint_noise * IS_LEG
-            lin, ang = r.uniform(-1, 1, (2, 3)) * self.cfg.reset_vel_noise
+            q = Q0 + r.uniform(-1, 1, 16) * self.cfg.tasks.reset_joint_noise * IS_LEG
+            lin, ang = r.uniform(-1, 1, (2, 3)) * self.cfg.tasks.reset_vel_noise
         return from_frame, (quat, z, q, qd, lin, ang)
 
     def _place(self, robot, quat, z, q, qd, lin, ang):
@@ -761,10 +905,10 @@ class World:
     def _randomize_dynamics(self, robot):
         """The episode's wheel friction and base payload (fixed values unless randomized)."""
         cfg, r, body = self.cfg, self.rng, self.bodies[robot]
-        mu = r.uniform(*cfg.friction_range) if cfg.randomize_friction else cfg.wheel_friction
+        mu = r.uniform(*cfg.disturb.friction_range) if cfg.disturb.randomize_friction else cfg.sim.wheel_friction
         for wheel in WHEEL_JOINTS:                                   # x ground: Bullet's product
             self.p.changeDynamics(body, int(wheel), lateralFriction=mu)
-        extra = r.uniform(*cfg.payload_range) if cfg.randomize_payload else cfg.payload_kg
+        extra = r.uniform(*cfg.disturb.payload_range) if cfg.disturb.randomize_payload else cfg.disturb.payload_kg
         self.p.changeDynamics(body, -1, mass=self.base_mass + extra)
 
     def _draw_episode(self, robot, from_frame):
@@ -772,18 +916,18 @@ class World:
         cfg, r, dt, task = self.cfg, self.rng, self.dt, self.tasks[robot]
         # no walking prefix from a reference frame, nor for the walk task itself; at a share
         # below 1 the others get their command at the first step (no draw at 1: same numbers)
-        share = np.concatenate([[0.0], task_shares(cfg.walk_prefix_prob)])[task]   # walk: 0
+        share = np.concatenate([[0.0], task_shares(cfg.tasks.walk_prefix_prob)])[task]   # walk: 0
         walks = task != TASK_WALK and not from_frame and (share >= 1 or r.random() < share)
-        prefix = self.prefix[robot] = int(round(r.uniform(*cfg.walk_prefix_s) / dt)) if walks else 0
-        self.sit_step[robot] = prefix + int(round(r.uniform(*cfg.sit_time_s) / dt)) \
+        prefix = self.prefix[robot] = int(round(r.uniform(*cfg.tasks.walk_prefix_s) / dt)) if walks else 0
+        self.sit_step[robot] = prefix + int(round(r.uniform(*cfg.tasks.sit_time_s) / dt)) \
             if task == TASK_STANDUP else NEVER
         if task == TASK_DUCK:
             origin = self.origin[robot]
             # the table lies further on by the distance the prefix walks
-            front = origin[0] + r.uniform(*cfg.table_dist) + prefix * dt * cfg.walk_prefix_vx
-            self.table_x[robot] = front, front + cfg.table_size[0]
-            self.goal_x[robot] = self.table_x[robot, 1] + cfg.goal_behind
-            centre = [front + cfg.table_size[0] / 2, origin[1], cfg.table_clearance + cfg.table_size[2] / 2]
+            front = origin[0] + r.uniform(*cfg.tasks.table_dist) + prefix * dt * cfg.tasks.walk_prefix_vx
+            self.table_x[robot] = front, front + cfg.tasks.table_size[0]
+            self.goal_x[robot] = self.table_x[robot, 1] + cfg.tasks.goal_behind
+            centre = [front + cfg.tasks.table_size[0] / 2, origin[1], cfg.tasks.table_clearance + cfg.tasks.table_size[2] / 2]
             self.p.resetBasePositionAndOrientation(int(self.tables[robot]), centre, [0, 0, 0, 1])
 
     def _reset_ended(self, tr: Transition):
@@ -791,7 +935,7 @@ class World:
         blown-up ones in a new body. -> (n, O)"""
         for robot in np.flatnonzero(tr.blown):
             self._reload(robot)
-        if self.terrain is not None and self.cfg.terrain_curriculum:
+        if self.terrain is not None and self.cfg.terrain.curriculum:
             self._update_levels(tr)
         return self.reset(tr.ended) if len(tr.ended) else self._obs()
 
@@ -822,19 +966,19 @@ class World:
         cfg, ep_step, a = self.cfg, self.ep_step.copy(), np.asarray(actions, dtype=np.float64)
         finite = np.isfinite(a)                  # a NaN reaching Bullet poisons the robot's motors
         a = np.where(finite, a, 0.0)
-        self.last_a = a = np.clip(a, -cfg.clip_actions, cfg.clip_actions)
+        self.last_a = a = np.clip(a, -cfg.control.clip_actions, cfg.control.clip_actions)
         return Transition(actions=a, nonfinite=~finite.all(1), ep_step=ep_step, style=self._style(ep_step),
                           prefix=ep_step < self.prefix, phi=self.phi.copy())  # phi(s_t)
 
     def _pushes(self):
         """Sec. III-C: random kicks every push_interval_s, and the timed kick of _timed_pushes."""
         cfg, u = self.cfg, self.push_rng.uniform
-        if cfg.pushes:                           # legged_gym: a random horizontal velocity change
+        if cfg.disturb.pushes:                           # legged_gym: a random horizontal velocity change
             kick = self.ep_step == self.next_push
             self.next_push[kick] += self.push_every
             for robot in np.flatnonzero(kick):
-                self._kick(robot, np.append(u(-cfg.push_vel, cfg.push_vel, 2), 0.0))
-        if cfg.timed_pushes:
+                self._kick(robot, np.append(u(-cfg.disturb.push_vel, cfg.disturb.push_vel, 2), 0.0))
+        if cfg.disturb.timed_pushes:
             self._timed_pushes()
         self.alpha_prev = self.alpha.copy()
 
@@ -847,12 +991,12 @@ class World:
         cfg, deg = self.cfg, np.degrees(self.alpha)
         rising = (self.tasks == TASK_STANDUP) & (self.ep_step > 0) & (self.ep_step >= self.prefix) & \
             (self.ep_step < self.sit_step) & (self.alpha < self.alpha_prev)
-        band = (deg > cfg.timed_push_alpha_min_deg) & (deg < cfg.timed_push_alpha_deg)
+        band = (deg > cfg.disturb.timed_push_alpha_min_deg) & (deg < cfg.disturb.timed_push_alpha_deg)
         crit = rising & band & self.timed_armed & ~self.pushed
         self.pushed |= crit
         for robot in np.flatnonzero(crit):
             heading = self.rot[robot, :2, 0] / max(np.linalg.norm(self.rot[robot, :2, 0]), 1e-6)
-            self._kick(robot, np.append(-cfg.timed_push_vel * heading, 0.0))
+            self._kick(robot, np.append(-cfg.disturb.timed_push_vel * heading, 0.0))
 
     def _kick(self, robot, dv):
         """Add dv (world frame, m/s) to a robot's base velocity."""
@@ -861,29 +1005,29 @@ class World:
     def _physics(self, a):
         """Wheel velocity targets, then DECIMATION physics steps, each after the leg PD. a: (n, A)"""
         cfg, p, bodies = self.cfg, self.p, self.bodies
-        legs, lim = LEG_JOINTS.tolist(), cfg.leg_torque_limit
-        q_target = Q0_LEG + cfg.action_scale * a[:, LEG_JOINTS]                   # (n, L)
-        for body, wheel_vel in zip(bodies, (cfg.wheel_vel_scale * a[:, WHEEL_JOINTS]).tolist()):
+        legs, lim = LEG_JOINTS.tolist(), cfg.control.leg_torque_limit
+        q_target = Q0_LEG + cfg.control.action_scale * a[:, LEG_JOINTS]                   # (n, L)
+        for body, wheel_vel in zip(bodies, (cfg.control.wheel_vel_scale * a[:, WHEEL_JOINTS]).tolist()):
             p.setJointMotorControlArray(body, WHEEL_JOINTS.tolist(), pb.VELOCITY_CONTROL,
-                                        targetVelocities=wheel_vel, forces=[cfg.wheel_torque_limit] * 4)
+                                        targetVelocities=wheel_vel, forces=[cfg.control.wheel_torque_limit] * 4)
         get, put, simulate = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation
         sim_timer = self.timer("sim")
-        gain = self.PHYS_DT / (cfg.actuator_tau_s + self.PHYS_DT)
+        gain = self.PHYS_DT / (cfg.control.actuator_tau_s + self.PHYS_DT)
         for i in range(self.DECIMATION):
             if i == 0:      # the state _read at the end of the last step (a push moves the base only)
                 q, qd = self.q[:, LEG_JOINTS], self.qd[:, LEG_JOINTS]
             else:
                 q, qd = np.array([tuple(zip(*get(b, legs)))[:2] for b in bodies]).transpose(1, 0, 2)
             target = q_target
-            if cfg.actuator_model:   # drive stand-in: the target reaches the drive latency steps late
+            if cfg.control.actuator_model:   # drive stand-in: the target reaches the drive latency steps late
                 self.drive_hist = np.concatenate([q_target[None], self.drive_hist[:-1]])
                 target = np.where(self.drive_on[:, None], self.drive_hist[-1], q_target)
             # tau = kp (q0 + 0.5 a - q) - kd qd, clipped to the drive's limit
-            tau = np.clip(cfg.kp * (target - q) - cfg.kd * qd, -lim, lim)
-            if cfg.actuator_model:   # the drive's PD runs on its own fresh q, qd; its torque lags
+            tau = np.clip(cfg.control.kp * (target - q) - cfg.control.kd * qd, -lim, lim)
+            if cfg.control.actuator_model:   # the drive's PD runs on its own fresh q, qd; its torque lags
                 self.drive_tau = self.drive_tau + gain * (tau - self.drive_tau)
-                drive = self.drive_tau if cfg.actuator_saturation_nm <= 0 else torque_speed_clip(
-                    self.drive_tau, qd, cfg.actuator_saturation_nm, cfg.actuator_speed_rad_s, lim)
+                drive = self.drive_tau if cfg.control.actuator_saturation_nm <= 0 else torque_speed_clip(
+                    self.drive_tau, qd, cfg.control.actuator_saturation_nm, cfg.control.actuator_speed_rad_s, lim)
                 tau = np.where(self.drive_on[:, None], drive, tau)
             for body, body_tau in zip(bodies, tau.tolist()):
                 put(body, legs, pb.TORQUE_CONTROL, forces=body_tau)
@@ -908,16 +1052,16 @@ class World:
     def _check_termination(self, tr: Transition):
         """Failures (module doc, Sec. III-C) without the time-outs. -> tr.failed"""
         cfg, qd = self.cfg, np.abs(self.qd)
-        f = cfg.vel_limit_scale                  # > 1 while a schedule keeps the limits loose
-        too_fast = ((qd[:, LEG_JOINTS] > f * cfg.leg_vel_limit).any(1) |
-                    (qd[:, WHEEL_JOINTS] > f * cfg.wheel_vel_limit).any(1)) & cfg.joint_vel_termination
+        f = cfg.disturb.vel_limit_scale                  # > 1 while a schedule keeps the limits loose
+        too_fast = ((qd[:, LEG_JOINTS] > f * cfg.disturb.leg_vel_limit).any(1) |
+                    (qd[:, WHEEL_JOINTS] > f * cfg.disturb.wheel_vel_limit).any(1)) & cfg.disturb.joint_vel_termination
         failed = self.base_c | (self.leg_c & (self.tasks != TASK_STANDUP)) | tr.blown
         # a joint beyond its limit for vel_limit_steps policy steps in a row (1: any step)
         self.over_steps = np.where(too_fast, self.over_steps + 1, 0)
-        tr.too_fast = self.over_steps >= cfg.vel_limit_steps
-        failed |= (self.table_c & cfg.table_terminates) | tr.too_fast
-        if cfg.hop_limit_m > 0:
-            failed |= self.hind_lift() > cfg.hop_limit_m
+        tr.too_fast = self.over_steps >= cfg.disturb.vel_limit_steps
+        failed |= (self.table_c & cfg.tasks.table_terminates) | tr.too_fast
+        if cfg.tasks.hop_limit_m > 0:
+            failed |= self.hind_lift() > cfg.tasks.hop_limit_m
         tr.failed = failed
 
     def hind_lift(self) -> np.ndarray:
@@ -930,35 +1074,39 @@ class World:
         return np.where(rising, lift, 0.0)
 
     def _compute_reward(self, tr: Transition):
-        """Weighted task-reward terms of the transition, their masks and its command -> tr."""
-        cfg, tasks, prefix, ep_step = self.cfg, self.tasks, tr.prefix, tr.ep_step
+        """Tables I and II (REWARD_TERMS): each term weight x dt x value where it applies; its
+        masks and the command the robot saw -> tr. A blown-up robot's terms are 0."""
+        rewards = self.cfg.rewards
+        tr.command = self._command(tr.ep_step)
+        x, where = self._reward_inputs(tr), self._reward_masks(tr)
+        scale = self.dt if rewards.dt_scale else 1.0
+        tr.masks = {name: where[applies] for name, (_, applies, _) in REWARD_TERMS.items()}
+        weighted = {name: (getattr(rewards, name) * scale * value(x) * tr.masks[name]).astype(np.float32)
+                    for name, (_, _, value) in REWARD_TERMS.items()}
+        tr.terms = {name: np.where(tr.blown, np.float32(0), v) for name, v in weighted.items()}
+
+    def _reward_inputs(self, tr: Transition) -> SimpleNamespace:
+        """What REWARD_TERMS' values read, by the tables' names: tau, q, qd, the command, base
+        velocities, alpha, p_z, f (front), s (standing), x_goal - x."""
+        legs_only = self.cfg.rewards.sit_dof_vel_legs_only
+        return SimpleNamespace(tau=self.tau, q=self.q, qd=self.qd, qd_prev=self.qd_prev, dt=self.dt,
+                               cmd=tr.command, lin_b=self.lin_b, ang_b=self.ang_b, alpha=self.alpha,
+                               height=self.height, front=self.front_c.astype(float),
+                               standing=self.standing.astype(float), table_c=self.table_c,
+                               goal_dx=self.goal_x - self.pos[:, 0],
+                               sit_joints=LEG_JOINTS if legs_only else slice(None))
+
+    def _reward_masks(self, tr: Transition) -> dict:
+        """Where each kind of term applies (REWARD_TERMS' second column). (n,) bool each"""
+        tasks, prefix, ep_step = self.tasks, tr.prefix, tr.ep_step
         sit = (tasks == TASK_STANDUP) & (ep_step >= self.sit_step) & ~prefix
         # Sec. III-B: zero task reward for sit_buffer_s after the sit command (penalties too)
-        buffer = sit & (ep_step < self.sit_step + int(round(cfg.sit_buffer_s / self.dt)))
+        buffer = sit & (ep_step < self.sit_step + int(round(self.cfg.tasks.sit_buffer_s / self.dt)))
         stand = (tasks == TASK_STANDUP) & ~sit & ~prefix
-        cmd = tr.command = self._command(ep_step)
-        q, qd, lin, ang, goal_dx = self.q, self.qd, self.lin_b, self.ang_b, self.goal_x - self.pos[:, 0]
-        values = {**table1_terms(self.tau, qd, self.qd_prev, self.dt, cmd, lin, ang, goal_dx),
-                  **table2_terms(self.alpha, self.height, self.front_c.astype(float),
-                                 self.standing.astype(float), q, qd, cmd, lin, ang),
-                  "table": self.table_c.astype(float)}
-        if cfg.sit_dof_vel_legs_only:                                  # Table II: without the wheels
-            values["sit_dof_vel"] = np.sum(qd[:, LEG_JOINTS] ** 2, 1)
         walking = (tasks == TASK_WALK) | prefix
-        walking |= (tasks == TASK_DUCK) & (cfg.duck_cmd_vx > 0)            # duck robots track theirs
-        navigating, sit_after_buffer = stand & self.standing, sit & ~buffer
-        ducking = (tasks == TASK_DUCK) & ~prefix
-        masks = {"torque": ~buffer, "dof_vel": ~buffer, "dof_acc": ~buffer, "lin_vel": walking,
-                 "ang_vel": walking, "duck": ducking, "table": ducking,
-                 "track_lin": navigating, "track_ang": navigating,
-                 **dict.fromkeys(("alpha", "height", "feet", "wheels", "shoulder", "stand_pose"), stand),
-                 **dict.fromkeys(("un_stand", "sit_down", "sit_dof_vel", "sit_dof_pos"), sit_after_buffer)}
-        scale = self.dt if cfg.reward_dt_scale else 1.0
-        weighted = {name: (cfg.weights[name] * scale * values[name] * masks[name]).astype(np.float32)
-                    for name in TERMS}
-        # a blown-up robot's terms are 0
-        tr.terms = {name: np.where(tr.blown, np.float32(0), v) for name, v in weighted.items()}
-        tr.masks = masks
+        walking |= (tasks == TASK_DUCK) & (self.cfg.tasks.duck_cmd_vx > 0)   # duck robots track theirs
+        return {"awake": ~buffer, "walking": walking, "ducking": (tasks == TASK_DUCK) & ~prefix,
+                "standing_up": stand, "navigating": stand & self.standing, "sitting": sit & ~buffer}
 
     def _update_counters(self, tr: Transition):
         """Stand-up bookkeeping, the step counter, qd_prev, walk commands, time-outs -> tr.done."""
@@ -1026,8 +1174,7 @@ class World:
 
     def configure(self, changes: dict):
         """Settings a schedule changes between iterations (SCHEDULABLE), read live from cfg."""
-        for name, value in changes.items():
-            setattr(self.cfg, name, value)
+        self.cfg = with_settings(self.cfg, **regrouped(changes))
 
     def frames(self):
         """The current state as motion-clip frames, columns in FRAME_SLICES order. (n, C)"""
@@ -1143,7 +1290,7 @@ class AowEnv:
         self.num_styles, self.phi_dim, self.dt = NUM_STYLES, PHI_DIM, self.DT
         self.procs, self.conns, self.worlds, self.init_frames = [], [], [], []
         specs = self._assign_robots()
-        if self.cfg.num_workers == 0:
+        if self.cfg.sim.num_workers == 0:
             self.worlds = build_worlds(self.cfg, specs, "in-process")
         else:
             self._start_workers(specs)
@@ -1154,13 +1301,13 @@ class AowEnv:
         tasks = np.repeat(np.arange(NUM_TASKS), task_counts(cfg.num_envs, cfg.task_weights))  # (N,) blocks
         # robot i lives in world i % M (every world holds a share of every task), world m in
         # worker m % W. Seeds follow the worlds: the same worlds give the same trajectories.
-        num_procs = max(cfg.num_workers, 1)
-        num_worlds = max(num_procs, -(-cfg.num_envs // cfg.robots_per_world))
+        num_procs = max(cfg.sim.num_workers, 1)
+        num_worlds = max(num_procs, -(-cfg.num_envs // cfg.sim.robots_per_world))
         self.robots_of_world = [np.arange(i, cfg.num_envs, num_worlds) for i in range(num_worlds)]
         self.worlds_of_worker = [list(range(i, num_worlds, num_procs)) for i in range(num_procs)]
         # robots of each worker's concatenated results, in its order (in-process: all worlds, one part)
         self.robots_of_worker = [np.concatenate([self.robots_of_world[i] for i in worlds]) for worlds in
-                                 (self.worlds_of_worker if cfg.num_workers else [list(range(num_worlds))])]
+                                 (self.worlds_of_worker if cfg.sim.num_workers else [list(range(num_worlds))])]
         return [(ids, tasks[ids], [cfg.seed, i]) for i, ids in enumerate(self.robots_of_world)]
 
     def _start_workers(self, specs):
@@ -1186,7 +1333,7 @@ class AowEnv:
         atexit.register(_stop_at_exit)
         _ENVS_WITH_WORKERS.add(self)
         for k, robots in enumerate(self.robots_of_worker):
-            timeout = max(self.cfg.worker_timeout_s, BUILD_TIMEOUT_MIN_S) * (1 + len(robots) / 256)
+            timeout = max(self.cfg.sim.worker_timeout_s, BUILD_TIMEOUT_MIN_S) * (1 + len(robots) / 256)
             self._answer(k, "the build", timeout)
 
     def worker_pids(self) -> list:
@@ -1250,7 +1397,7 @@ class AowEnv:
             raise WorkerError("env_aow: no workers left (the env was closed or stopped by a WorkerError)")
         for k, worlds in enumerate(self.worlds_of_worker):
             self._send(k, (name, [per_world_args[i] for i in worlds], concat))
-        answers = [self._answer(k, name, self.cfg.worker_timeout_s) for k in range(len(self.conns))]
+        answers = [self._answer(k, name, self.cfg.sim.worker_timeout_s) for k in range(len(self.conns))]
         if concat:
             return answers
         results = [None] * len(self.robots_of_world)
@@ -1291,14 +1438,14 @@ class AowEnv:
         (multiamp.py's schedule): each is read live, at the next step or reset."""
         if unknown := set(changes) - SCHEDULABLE:
             raise ValueError(f"EnvConfig: {sorted(unknown)} cannot change mid-run; these can: {sorted(SCHEDULABLE)}")
-        check_config(dataclasses.replace(self.cfg, **changes))
-        for name, value in changes.items():
-            setattr(self.cfg, name, value)
+        cfg = with_settings(self.cfg, **regrouped(changes))
+        check_config(cfg)
+        self.cfg = cfg
         self._call("configure", [(changes,)] * len(self.robots_of_world))
 
     def curriculum_metrics(self) -> dict:
         """The terrain curriculum's state for the log: the walk robots' mean tile level."""
-        if not self.cfg.terrain:
+        if not self.cfg.terrain.on:
             return {}
         levels = np.concatenate(self._call("terrain_levels"))
         return {"env/terrain_level": float(levels.mean()) if len(levels) else 0.0}
@@ -1331,7 +1478,7 @@ class AowEnv:
                 conn.send(("close", ()))
             except OSError:                      # a dead worker: _stop_workers reaps it
                 pass
-        deadline = time.monotonic() + min(5.0, self.cfg.worker_timeout_s)   # a healthy one takes ms
+        deadline = time.monotonic() + min(5.0, self.cfg.sim.worker_timeout_s)   # a healthy one takes ms
         for proc in self.procs:
             proc.join(max(0.0, deadline - time.monotonic()))
         self._stop_workers()
@@ -1345,7 +1492,7 @@ def bench(sizes=(64, 256), steps=100, action_std=0.5, **settings):
     --terrain: terrain=True). step_share: CPU time in stepSimulation / in World.step. The
     CPU-time rate: the wall-clock rate with the cores to ourselves."""
     for n in sizes:
-        env = AowEnv(EnvConfig(num_envs=n, **settings))
+        env = AowEnv(env_config(num_envs=n, **settings))
         gen, _ = torch.Generator().manual_seed(0), env.reset()
         act = lambda: action_std * torch.randn(n, NUM_ACTIONS, generator=gen)  # noqa: E731
         for _ in range(10):                                              # warm-up, first resets
@@ -1357,7 +1504,7 @@ def bench(sizes=(64, 256), steps=100, action_std=0.5, **settings):
                                for key in ("sim_s", "busy_s", "pd_s", "read_s"))
         cpu_rate = n * steps / max(sum(busy[i] for i in worlds) for worlds in env.worlds_of_worker)
         share = lambda x: sum(x) / sum(busy)                            # noqa: E731
-        print(f"robots={n} workers={env.cfg.num_workers} worlds={len(env.robots_of_world)} {settings or ''}: "
+        print(f"robots={n} workers={env.cfg.sim.num_workers} worlds={len(env.robots_of_world)} {settings or ''}: "
               f"policy steps/s "
               f"{rate:.0f} (CPU-time rate {cpu_rate:.0f}), step_share {share(sim):.3f}, "
               f"dones per robot-step {dones / (n * steps):.4f}\n  worker time: stepSimulation "
@@ -1365,7 +1512,7 @@ def bench(sizes=(64, 256), steps=100, action_std=0.5, **settings):
               f"{share(read):.0%}, rewards/obs/resets {1 - share(pd) - share(read):.0%}")
         env.close()
     print(f"bench: policy_steps_per_s={rate:.1f} step_share={sum(sim) / sum(busy):.3f} robots={n} "
-          f"workers={env.cfg.num_workers}")
+          f"workers={env.cfg.sim.num_workers}")
 
 
 if __name__ == "__main__":

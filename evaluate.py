@@ -99,17 +99,17 @@ CALM = {"pushes": False, "timed_pushes": False, "randomize_friction": False, "ra
 
 def env_config(config: dict, **env_overrides) -> "env_aow.EnvConfig":
     """The run's env settings as its schedule leaves them at its last iteration, CALM, then the
-    overrides."""
-    import multiamp
+    overrides (settings by name, env_aow.with_settings)."""
     try:
-        env, schedule = multiamp.upgrade_curricula(config["env"])
-    except multiamp.ConfigError as err:
+        env, schedule = env_aow.upgrade_settings(config["env"])
+    except ValueError as err:
         raise EvalError(str(err)) from None
     schedule.update(config.get("schedule", {}))
-    final = multiamp.scheduled(schedule, config.get("iterations", 0))
-    env_cfg = {**env, **{key[4:]: value for key, value in final.items()}, **CALM, **env_overrides}
-    env_cfg["num_workers"] = min(env_cfg.get("num_workers", 2), env_cfg["num_envs"])
-    return env_aow.EnvConfig(**env_cfg)
+    final = {key[4:]: value for key, value in env_aow.scheduled(schedule, config.get("iterations", 0)).items()}
+    cfg = env_aow.with_settings(env_aow.env_config(**env), **env_aow.regrouped(final))
+    cfg = env_aow.with_settings(cfg, **{**config.get("robot", {}), **CALM, **env_overrides})
+    cfg.sim.num_workers = min(cfg.sim.num_workers, cfg.num_envs)
+    return cfg
 
 
 def env_for(config: dict, **env_overrides):
@@ -390,7 +390,7 @@ def skill_episodes(act, config: dict, task: str, episodes: int, seed: int, **ove
     print(f"evaluate: {task}, {episodes} robots" + (f" ({shown})" if shown else ""), file=sys.stderr)
     env = env_for(config, num_envs=episodes, seed=seed, task_weights=weights, **overrides)
     try:
-        return (*run_episodes(act, env, int(env.cfg.episode_s / env.dt) + 1), env.dt)
+        return (*run_episodes(act, env, int(env.cfg.tasks.episode_s / env.dt) + 1), env.dt)
     finally:
         env.close()
 
@@ -494,9 +494,16 @@ ROBOT_KEYS = ("actuator_model", "actuator_tau_s", "actuator_latency_steps", "act
               "wheel_vel_limit", "vel_limit_steps")
 
 
+def settings_by_name(config: dict) -> dict:
+    """A run's env settings at its last iteration, by field name (EnvConfig's defaults for
+    those it predates)."""
+    cfg = env_config(config)
+    return {name: getattr(getattr(cfg, group), name) for name, group in env_aow.GROUP_OF.items()}
+
+
 def robot_settings(config: dict) -> dict:
     """A run's config -> its ROBOT_KEYS settings (EnvConfig's defaults for those it predates)."""
-    env = {**vars(env_aow.EnvConfig()), **config["env"]}
+    env = settings_by_name(config)
     return {key: env[key] for key in ROBOT_KEYS}
 
 
@@ -522,7 +529,7 @@ def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path 
     preset = None
     if robot is not None:
         preset, settings = robot_of(robot)
-        config = {**config, "env": {**config["env"], **settings}}
+        config = {**config, "robot": settings}           # env_config: after the run's own
     weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
     rows = {}
     for condition, overrides in ROBUSTNESS.items():
@@ -729,7 +736,7 @@ def play(path: Path, run_dir: Path) -> str:
     frames, obs = [], env.reset()
     finished = torch.zeros(env.num_envs, dtype=torch.bool)
     try:
-        for step in range(int(env.cfg.episode_s / env.dt)):
+        for step in range(int(env.cfg.tasks.episode_s / env.dt)):
             obs, _, dones, extras = env.step(act(obs))
             if step % 3 == 0:                                     # ~17 frames per second
                 panels = [labelled(image, extras, robot, (step + 1) * env.dt)
@@ -858,7 +865,7 @@ OBS_COLUMNS = [((0, 3), "base linear velocity, base frame (m/s)"), ((3, 6), "bas
 
 def contract(config: dict) -> dict:
     """What the exported policy reads and writes, with the run's own gains and scales."""
-    env = {**vars(env_aow.EnvConfig()), **config["env"]}
+    env = settings_by_name(config)
     legs = [name for i, name in enumerate(md.JOINT_NAMES) if env_aow.IS_LEG[i]]
     return {
         "input": "float32 (n, 63) raw observations; column i is the physical value times scale[i]",

@@ -111,14 +111,14 @@ PRESETS = {
         "disc.buffer_capacity": (50_000, "D4: about 8 iterations of roll-outs"),
         "disc.input_noise": (1.0, "D5: without it every D told the policy apart from iteration ~150"),
         "disc.style_weight": (0.04, "D6: 2 x dt, the footing of the dt-scaled task terms"),
-        "env.joint_vel_termination": (False, "D7: ends 21 % of robot-steps at random actions"),
-        "env.weights.torque": (-1e-5, "D8: legged_gym's; Table I's -1e-4 makes r < 0"),
-        "env.weights.dof_acc": (-2.5e-7, "D8: legged_gym's, as torque"),
-        "env.walk_prefix_s": ((0.0, 1.5), "D9: trains the walk -> duck and walk -> stand switches"),
+        "env.disturb.joint_vel_termination": (False, "D7: ends 21 % of robot-steps at random actions"),
+        "env.rewards.torque": (-1e-5, "D8: legged_gym's; Table I's -1e-4 makes r < 0"),
+        "env.rewards.dof_acc": (-2.5e-7, "D8: legged_gym's, as torque"),
+        "env.tasks.walk_prefix_s": ((0.0, 1.5), "D9: trains the walk -> duck and walk -> stand switches"),
         "cut_prefix_returns": (True, "D10: the walk is not scored by the next skill's reward"),
-        "env.table_terminates": (False, "D11: ending on contact taught it to stop short"),
-        "env.weights.table": (-3.0, "D11: more per step than the duck term can pay"),
-        "env.duck_cmd_vx": (0.5, "D12: the duck term alone let the robots crawl"),
+        "env.tasks.table_terminates": (False, "D11: ending on contact taught it to stop short"),
+        "env.rewards.table": (-3.0, "D11: more per step than the duck term can pay"),
+        "env.tasks.duck_cmd_vx": (0.5, "D12: the duck term alone let the robots crawl"),
         "standup_rsi": (0.25, "D13: balancing and sitting practised before the stand-up is found"),
     }},
     "paper_calm": {"base": "all", "about": "`all` for 1400 iterations, no entropy bonus: `paper` without Sec. III-C",
@@ -129,28 +129,28 @@ PRESETS = {
     # robustness table
     "paper": {"base": "paper_calm", "about": "`make train`: `paper_calm` with Sec. III-C: pushes, timed "
                                             "pushes, drive model, joint-velocity termination, rough terrain", "set": {
-        "env.pushes": (True, "Sec. III-C: random disturbances"),
-        "env.push_interval_s": (7.5, "legged_gym's 15 s of 20 s episodes, scaled to our 10 s"),
-        "env.timed_pushes": (True, "Sec. III-C: the stand-up's critical phase, the worst direction"),
-        "env.actuator_model": (True, "Sec. III-C: an actuator model (target latency + torque lag stand-in)"),
-        "env.actuator_saturation_nm": (120.0, "D25: Isaac Lab's ANYdrive 3 curve, no torque left at 7.5 rad/s"),
-        "env.drive_share": (0.0, "D25: the stand-up found first (schedule); with the drive from 0 it came ~300 later"),
-        "env.leg_vel_limit": (11.25, "D26: 1.5 x the URDF's 7.5, where the drive's curve leaves no torque"),
-        "env.vel_limit_steps": (2, "D26: one-step spikes of the sampled action ended most episodes"),
-        "env.sit_dof_vel_legs_only": (True, "Table II: r_dof_vel without the wheels"),
-        "env.randomize_friction": (True, "legged_gym's domain randomisation"),
-        "env.randomize_payload": (True, "legged_gym's domain randomisation"),
-        "env.terrain": (True, "Sec. III-C: rough terrain, Rudin et al.'s curriculum (the walk)"),
+        "env.disturb.pushes": (True, "Sec. III-C: random disturbances"),
+        "env.disturb.push_interval_s": (7.5, "legged_gym's 15 s of 20 s episodes, scaled to our 10 s"),
+        "env.disturb.timed_pushes": (True, "Sec. III-C: the stand-up's critical phase, the worst direction"),
+        "env.control.actuator_model": (True, "Sec. III-C: an actuator model (target latency + torque lag stand-in)"),
+        "env.control.actuator_saturation_nm": (120.0, "D25: Isaac Lab's ANYdrive 3 curve, no torque left at 7.5 rad/s"),
+        "env.control.drive_share": (0.0, "D25: the stand-up found first (schedule); with the drive from 0 it came ~300 later"),
+        "env.disturb.leg_vel_limit": (11.25, "D26: 1.5 x the URDF's 7.5, where the drive's curve leaves no torque"),
+        "env.disturb.vel_limit_steps": (2, "D26: one-step spikes of the sampled action ended most episodes"),
+        "env.rewards.sit_dof_vel_legs_only": (True, "Table II: r_dof_vel without the wheels"),
+        "env.disturb.randomize_friction": (True, "legged_gym's domain randomisation"),
+        "env.disturb.randomize_payload": (True, "legged_gym's domain randomisation"),
+        "env.terrain.on": (True, "Sec. III-C: rough terrain, Rudin et al.'s curriculum (the walk)"),
     }, "schedule": {
-        300: {"env.drive_share": ({"ramp": [0.0, 1.0], "until": 600},
+        300: {"env.control.drive_share": ({"ramp": [0.0, 1.0], "until": 600},
                                   "D25: the drive model in a share of new episodes rising to all")},
-        600: {"env.joint_vel_termination": (True, "Sec. III-C: a safety tolerance to the limits, once the "
+        600: {"env.disturb.joint_vel_termination": (True, "Sec. III-C: a safety tolerance to the limits, once the "
                                                   "drive is in every episode"),
-              "env.vel_limit_scale": ({"ramp": [2.5, 1.0], "until": 1200},
+              "env.disturb.vel_limit_scale": ({"ramp": [2.5, 1.0], "until": 1200},
                                       "loose first (28 rad/s): the full limit ends most random-action steps")},
-        1200: {"env.sit_buffer_s": (0.5, "D27: the touchdown comes 0.5-0.7 s after the sit command; "
+        1200: {"env.tasks.sit_buffer_s": (0.5, "D27: the touchdown comes 0.5-0.7 s after the sit command; "
                                          "once the limits are full, Table II's terms see it"),
-               "env.walk_prefix_prob": ([1.0, 0.75], "D28: a quarter of the stand-ups commanded at the "
+               "env.tasks.walk_prefix_prob": ([1.0, 0.75], "D28: a quarter of the stand-ups commanded at the "
                                                      "first step; from the first iteration on it cost the stand-up")},
     }},
     "no_sit_prior": {"base": "paper_calm", "about": "`paper_calm` with a data-free sit-down (Sec. III-B's baseline)",
@@ -162,7 +162,7 @@ PRESETS = {
             ("iterations", 3), ("num_envs", 8), ("save_every", 2), ("ppo.num_steps", 8),
             ("ppo.num_minibatches", 2), ("ppo.actor_hidden", (32, 32)), ("ppo.critic_hidden", (32, 32)),
             ("disc.hidden", (32, 32)), ("disc.batch_size", 32), ("disc.n_updates", 1),
-            ("env.num_workers", 1))}},
+            ("env.sim.num_workers", 1))}},
     # the teachers whose recordings become motion data (Sec. III: walking "recorded from
     # another RL policy"; Sec. III-B: the stand-up of "traditional RL training with a task
     # reward formulation"): one task, every style data-free, task reward only (Table I)
@@ -170,24 +170,24 @@ PRESETS = {
                      "set": {"task_weights": ((1.0, 0.0, 0.0), "walking only"),
                              "clips": ({}, "data-free: the task reward alone (Table I)"),
                              "standup_rsi": (0.0, "no stand-up robots"),
-                             "env.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
+                             "env.control.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
                              "ppo.entropy_coef": (0.0, "D18: without it the mean action learns to turn"),
                              "iterations": (1500, "D21: its mean action follows 19 of 30 commands by then")}},
     "standup_teacher": {"base": "all", "about": "the stand-up task alone, data-free: records data/standup.json",
                         "set": {"task_weights": ((0.0, 0.0, 1.0), "the stand-up only"),
                                 "clips": ({}, "data-free: the task reward alone (Sec. III-B)"),
                                 "standup_rsi": (0.0, "no start from any clip"),
-                                "env.walk_prefix_s": ((0.0, 0.0), "no walking first"),
-                                "env.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
-                                "env.hop_limit_m": (0.05, "D23: a roll onto the hind wheels, not a hop"),
+                                "env.tasks.walk_prefix_s": ((0.0, 0.0), "no walking first"),
+                                "env.control.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
+                                "env.tasks.hop_limit_m": (0.05, "D23: a roll onto the hind wheels, not a hop"),
                                 "iterations": (500, "D21: stands up by then; by 800 only with a wobble")}},
     # the other five configurations of Sec. III; styles of absent tasks have no data
     "standup_only": {"base": "all", "about": "Sec. III: the stand-up alone", "set": {
         "task_weights": ((0.0, 0.0, 1.0), "Sec. III"), "clips": ({"sit": SIT_CLIPS}, "its styles"),
-        "env.walk_prefix_s": ((0.0, 0.0), "a single skill: no walking first")}},
+        "env.tasks.walk_prefix_s": ((0.0, 0.0), "a single skill: no walking first")}},
     "duck_only": {"base": "all", "about": "Sec. III: the duck alone", "set": {
         "task_weights": ((0.0, 1.0, 0.0), "Sec. III"), "clips": ({"duck": DUCK_CLIPS}, "its style"),
-        "env.walk_prefix_s": ((0.0, 0.0), "a single skill: no walking first")}},
+        "env.tasks.walk_prefix_s": ((0.0, 0.0), "a single skill: no walking first")}},
     "walk_only": {"base": "all", "about": "Sec. III: walking alone", "set": {
         "task_weights": ((1.0, 0.0, 0.0), "Sec. III"), "clips": ({"walk": WALK_CLIPS}, "its style")}},
     "walk_standup": {"base": "all", "about": "Sec. III: walk and stand-up", "set": {
@@ -207,10 +207,13 @@ class NonFiniteError(RuntimeError):
     """A NaN or inf in training; the run stops before it can reach a checkpoint."""
 
 
-def env_defaults() -> dict:
-    """EnvConfig's defaults but the three fields TrainConfig owns."""
-    from env_aow import EnvConfig
-    return {k: v for k, v in asdict(EnvConfig()).items() if k not in ("num_envs", "seed", "task_weights")}
+def full_env(env: dict = None) -> dict:
+    """EnvConfig's groups (group -> {name: value}) with env's on top, as config.json holds them."""
+    from env_aow import GROUPS, env_config
+    try:
+        return {k: v for k, v in asdict(env_config(**(env or {}))).items() if k in GROUPS}
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
 
 
 def setting_default(cfg: TrainConfig, key: str):
@@ -218,7 +221,7 @@ def setting_default(cfg: TrainConfig, key: str):
     settings = all_settings(cfg)
     if key not in settings:
         raise ConfigError(f"{key!r} names no setting: expected a field of TrainConfig, ppo.<PPOConfig "
-                          f"field>, disc.<DiscConfig field>, env.<EnvConfig field> or env.weights.<term>")
+                          f"field>, disc.<DiscConfig field> or env.<group>.<field> (`show` lists them)")
     return settings[key]
 
 
@@ -237,10 +240,8 @@ def apply_setting(cfg: TrainConfig, key: str, value) -> None:
     """Set one dotted key (the form of PRESETS and of --set) on cfg, type-checked."""
     value = copy.deepcopy(checked_value(key, value, setting_default(cfg, key)))   # PRESETS stay
     parts = key.split(".")
-    if parts[0] == "env" and len(parts) == 3:                  # one reward weight
-        cfg.env["weights"] = {**{**env_defaults(), **cfg.env}["weights"], parts[2]: value}
-    elif parts[0] == "env":
-        cfg.env[parts[1]] = value
+    if parts[0] == "env":                                      # env.<group>.<name>
+        cfg.env.setdefault(parts[1], {})[parts[2]] = value
     elif len(parts) == 2:
         setattr(getattr(cfg, parts[0]), parts[1], value)
     else:
@@ -325,21 +326,6 @@ def check_schedule(cfg: TrainConfig) -> None:
                 changes[key] = checked_value(key, value, setting_default(cfg, key))
 
 
-def scheduled(schedule: dict, it: int) -> dict:
-    """The env settings a schedule sets at iteration it (dotted key -> value): each key's entry
-    of the latest iteration <= it; a ramp goes linearly from a at its iteration to b at until."""
-    out = {}
-    for start in sorted(schedule, key=int):
-        if int(start) > it:
-            break
-        for key, value in schedule[start].items():
-            if isinstance(value, dict):
-                (a, b), end = value["ramp"], value["until"]
-                value = a + (b - a) * min(1.0, max(0.0, (it - int(start)) / (end - int(start))))
-            out[key] = value
-    return out
-
-
 def apply_schedule(env, cfg: TrainConfig, it: int) -> dict:
     """Before iteration it (not in the paper): every setting the schedule names takes its value
     of it, the preset's own before its first entry. -> the values as numbers, for the log"""
@@ -347,6 +333,7 @@ def apply_schedule(env, cfg: TrainConfig, it: int) -> dict:
         return {}
     settings = all_settings(cfg)
     values = {key: settings[key] for changes in cfg.schedule.values() for key in changes}
+    from env_aow import scheduled
     values.update(scheduled(cfg.schedule, it))
     env.configure({key[4:]: value for key, value in values.items()})
     out = {}
@@ -390,9 +377,7 @@ def all_settings(cfg: TrainConfig) -> dict:
     out = {f.name: getattr(cfg, f.name) for f in fields(cfg) if not is_dataclass(getattr(cfg, f.name))
            and f.name != "env"}
     out.update({f"{sub}.{k}": v for sub in ("ppo", "disc") for k, v in asdict(getattr(cfg, sub)).items()})
-    for k, v in {**env_defaults(), **cfg.env}.items():
-        items = v.items() if k == "weights" else [(None, v)]
-        out.update({f"env.{k}" + (f".{term}" if term else ""): w for term, w in items})
+    out.update({f"env.{group}.{k}": v for group, values in full_env(cfg.env).items() for k, v in values.items()})
     return out
 
 
@@ -718,40 +703,17 @@ def load_checkpoint(path: Path, agent, discs, samplers=()) -> int:
     return int(state["iteration"])
 
 
-def upgrade_curricula(env: dict) -> dict:
-    """A config saved before the schedule: its curriculum settings (removed from env) as the
-    schedule they amount to, which gives the same values at every iteration. -> (env, schedule)"""
-    env, out = dict(env), {}
-    pop = lambda *keys: [env.pop(k, 0) for k in keys]            # noqa: E731  (0: off)
-    if pop("task_weights_from")[0]:
-        raise ConfigError("env.task_weights_from (late task weights) is no longer supported; "
-                          "such a run cannot be loaded")
-    env.pop("task_weights_late", None)
-    start, end = pop("actuator_from", "actuator_iters")
-    if end and env.get("actuator_model"):             # the drive in a share of new episodes 0 -> 1
-        env["drive_share"] = 0.0
-        out.setdefault(start, {})["env.drive_share"] = {"ramp": [0.0, 1.0], "until": end}
-    start, end, loose = pop("vel_limit_from", "vel_limit_iters", "vel_limit_start")
-    if end and env.get("joint_vel_termination"):      # none before start, then loose -> x 1
-        env["joint_vel_termination"] = start == 0
-        out.setdefault(start, {}).update({"env.joint_vel_termination": True,
-                                          "env.vel_limit_scale": {"ramp": [loose, 1.0], "until": end}})
-    start, late = pop("sit_buffer_from", "sit_buffer_late_s")
-    if start:
-        out.setdefault(start, {})["env.sit_buffer_s"] = late
-    if start := pop("walk_prefix_from")[0]:           # every one walking first before start
-        out.setdefault(start, {})["env.walk_prefix_prob"] = env["walk_prefix_prob"]
-        env["walk_prefix_prob"] = [1.0, 1.0]
-    return env, out
-
-
 def config_from_dict(d: dict) -> TrainConfig:
     tup = lambda sub: {k: tuple(v) if isinstance(v, list) else v for k, v in sub.items()}  # noqa: E731
     try:
         ppo = ppo_config_from_dict(d["ppo"])
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    env, schedule = upgrade_curricula(d.get("env", {}))
+    from env_aow import upgrade_settings
+    try:
+        env, schedule = upgrade_settings(d.get("env", {}))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     schedule.update(d.get("schedule", {}))
     schedule = {int(it): {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
                 for it, changes in schedule.items()}                 # JSON keys are strings
@@ -802,17 +764,16 @@ def check_tasks(cfg: TrainConfig, task_names, style_names):
 
 def build_aow(cfg: TrainConfig):
     """The batched AoW environment and its samplers, after every check that can fail."""
-    from env_aow import AowEnv, EnvConfig, check_config
+    from env_aow import AowEnv, check_config, env_config, regrouped, scheduled, with_settings
     check_tasks(cfg, AowEnv.TASK_NAMES, AowEnv.STYLE_NAMES)
     try:                              # an unknown or impossible env setting, named
-        env_cfg = EnvConfig(**{**cfg.env, "num_envs": cfg.num_envs, "seed": cfg.seed,
-                               "task_weights": tuple(cfg.task_weights)})
+        env_cfg = env_config(**cfg.env, num_envs=cfg.num_envs, seed=cfg.seed, task_weights=tuple(cfg.task_weights))
         check_config(env_cfg)
         ends = [it for it in cfg.schedule] + [v["until"] for c in cfg.schedule.values() for v in c.values()
                                               if isinstance(v, dict)]
         for it in sorted(ends):        # the settings at each entry and at each ramp's end
             changes = {key[4:]: value for key, value in scheduled(cfg.schedule, it).items()}
-            check_config(dataclasses.replace(env_cfg, **changes))
+            check_config(with_settings(env_cfg, **regrouped(changes)))
     except (ValueError, TypeError) as e:
         raise ConfigError(str(e)) from e
     samplers = load_style_data(cfg, AowEnv.STYLE_NAMES, AowEnv.DT, AowEnv.PHI_DIM)
@@ -897,7 +858,7 @@ def train_command(args) -> int:
     run_dir = run_folder(args)
     cfg = config_for_run(args, run_dir)
     env, samplers = build_aow(cfg)                 # every check that can fail, then the robots
-    cfg.env = {**env_defaults(), **cfg.env}        # config.json: every setting that runs
+    cfg.env = full_env(cfg.env)                    # config.json: every setting that runs
     if args.overwrite and not args.resume:         # the old run's files go, nothing else
         for path in (run_dir / name for name in RUN_FILES):
             if path.is_dir():
@@ -928,7 +889,7 @@ def main(argv=None) -> int:
         train.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=None,
                            help=f"{f.metadata['help']} (`paper`: {getattr(paper, f.name)!r})")
     train.add_argument("--set", action="append", metavar="KEY=VALUE", help="any other setting, "
-                       "repeatable: env.table_terminates=false, env.weights.torque=-1e-5 (`show` lists them)")
+                       "repeatable: env.tasks.table_terminates=false, env.rewards.torque=-1e-5 (`show` lists them)")
     train.add_argument("--resume", action="store_true", help="continue runs/<run-name> where it "
                        "stopped (with --set: that setting changed from here on)")
     train.add_argument("--overwrite", action="store_true", help="start over in an existing run folder")

@@ -114,7 +114,7 @@ class GenSettings:
     hop, whose reversal no sit-down can follow (README D23)."""
     leg_vel_limit: float = 7.5
     """rad/s, velocity limit of the leg joints in robot/aow.urdf: a teacher recording faster
-    than that is refused (Bullet holds it only where env.leg_speed_cap says so: D22)."""
+    than that is refused (Bullet holds it only where env.control.leg_speed_cap says so: D22)."""
 
 
 S = GenSettings()
@@ -249,23 +249,23 @@ class Tracker:
         s, cfg, sl, L = self.s, self.cfg, md.FRAME_SLICES, md.LEG_JOINTS
         q, qd = f[:, sl["joint_pos"]], f[:, sl["joint_vel"]]
         self.integral += s.leg_ki * (q_ref[:, L] - q[:, L]) * s.dt
-        target = q_ref[:, L] + gravity_torques(q_ref, self.mass) / cfg.kp + self.integral - s.leg_damp * qd[:, L]
+        target = q_ref[:, L] + gravity_torques(q_ref, self.mass) / cfg.control.kp + self.integral - s.leg_damp * qd[:, L]
         a = np.zeros((len(f), 16))
-        a[:, L] = (target - Q0[L]) / cfg.action_scale                      # q_t = q0 + 0.5 a
+        a[:, L] = (target - Q0[L]) / cfg.control.action_scale                      # q_t = q0 + 0.5 a
         x_ref = wheel_positions_b(q_ref).reshape(-1, 4, 3)[..., 0]          # (n, 4)
         x_now = f[:, sl["wheel_pos_b"]].reshape(-1, 4, 3)[..., 0]
         side = np.array([1.0, -1.0, 1.0, -1.0])                             # left +y, right -y
         ground = (np.asarray(v_ref)[:, None] - side * np.asarray(yaw_ref)[:, None] * self.half_track
                   + s.wheel_kx * (x_ref - x_now) + (0 if xdot_ref_b is None else xdot_ref_b))
         shank = f[:, sl["ang_vel_b"]][:, 1:2] + qd[:, [1, 5, 9, 13]] + qd[:, [2, 6, 10, 14]]
-        a[:, md.WHEEL_JOINTS] = (ground / WHEEL_RADIUS - shank) / cfg.wheel_vel_scale
+        a[:, md.WHEEL_JOINTS] = (ground / WHEEL_RADIUS - shank) / cfg.control.wheel_vel_scale
         return a
 
 
 def make_env(task: int, n: int, **overrides):
     """An in-process env_aow world of n robots of one task (env_aow.TASK_*), without reset noise."""
     weights = tuple(1.0 if i == task else 0.0 for i in range(env_aow.NUM_TASKS))
-    cfg = env_aow.EnvConfig(num_envs=n, num_workers=0, task_weights=weights, episode_s=60.0,
+    cfg = env_aow.env_config(num_envs=n, num_workers=0, task_weights=weights, episode_s=60.0,
                             reset_joint_noise=0.0, reset_vel_noise=0.0, **overrides)
     return env_aow.AowEnv(cfg)
 
@@ -437,8 +437,8 @@ class DuckProblem:
         self.t, self.x, self.v = duck_plan_x(s)
         self.B = bspline_basis(len(self.t), s.duck_knots)                  # (M, K - 4)
         front = s.duck_table_dist
-        back = front + env_cfg.table_size[0]
-        self.table = (front, back, env_cfg.table_clearance)
+        back = front + env_cfg.tasks.table_size[0]
+        self.table = (front, back, env_cfg.tasks.table_clearance)
         reach = TRUNK_HALF[0] + s.duck_x_margin
         self.over = (self.x + reach > front) & (self.x - reach < back)      # (M,) trunk under it
         w0 = wheel_positions_b(Q0)
@@ -562,9 +562,10 @@ def record_standup(act, config, s: GenSettings = S) -> md.Clip:
     s.standup_hold_s, one recording; RecordError if it falls, kneels (a thigh or shank on
     the ground) or does not stand within s.standup_max_s."""
     steps = int(round(s.standup_max_s / s.dt))
+    import evaluate
     env = teacher_env(config, env_aow.TASK_STANDUP, walk_prefix_s=(0.0, 0.0), nav_vx=(0.0, 0.0),
                       nav_yaw=(0.0, 0.0), sit_time_s=(s.standup_max_s + 1.0,) * 2,
-                      episode_s=s.standup_max_s + 2.0 + config["env"]["sit_buffer_s"])
+                      episode_s=s.standup_max_s + 2.0 + evaluate.env_config(config).tasks.sit_buffer_s)
     try:
         frames, rec, fell = drive(act, env, steps)
     finally:
@@ -638,7 +639,7 @@ def render_strip(clip: md.Clip, path: Path, table: bool, n: int = 5, width: int 
         pb.createMultiBody(0, pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid), physicsClientId=cid)
         body = pb.loadURDF(str(URDF), physicsClientId=cid)
         if table:             # the env's duck table (EnvConfig defaults) duck_table_dist ahead
-            size, clearance = env_aow.EnvConfig().table_size, env_aow.EnvConfig().table_clearance
+            size, clearance = env_aow.Tasks().table_size, env_aow.Tasks().table_clearance
             duck_table(cid, size, [S.duck_table_dist + size[0] / 2, 0.0, clearance + size[2] / 2],
                        rgba=[0.6, 0.5, 0.4, 1])
         images = []

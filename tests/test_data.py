@@ -88,10 +88,10 @@ class Replay:
         self.body = pb.loadURDF(str(URDF), physicsClientId=c)
         self.table = None
         if table:
-            cfg = env_aow.EnvConfig()
-            half = [v / 2 for v in cfg.table_size]
-            self.underside = cfg.table_clearance
-            self.front, self.back = gen.S.duck_table_dist, gen.S.duck_table_dist + cfg.table_size[0]
+            cfg = env_aow.env_config()
+            half = [v / 2 for v in cfg.tasks.table_size]
+            self.underside = cfg.tasks.table_clearance
+            self.front, self.back = gen.S.duck_table_dist, gen.S.duck_table_dist + cfg.tasks.table_size[0]
             self.table = pb.createMultiBody(0, pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c),
                                             basePosition=[self.front + half[0], 0, self.underside + half[2]],
                                             physicsClientId=c)
@@ -350,7 +350,7 @@ def test_spline_basis_pins_the_ends_and_sums_to_one_inside():
 @pytest.mark.slow
 def test_duck_optimisation_short_run_clears_the_table():
     import env_aow
-    prob = gen.DuckProblem(env_aow.EnvConfig())
+    prob = gen.DuckProblem(env_aow.env_config())
     z0 = np.zeros(3 * prob.B.shape[1])
     assert prob.terms(z0)["clear"] > 1e4                       # standing tall hits the table
     z, hist = gen.optimise(prob.cost, z0, 40)
@@ -385,7 +385,7 @@ def untrained_teacher(preset: str):
     import multiamp
     from ppo import PPO
     cfg = multiamp.build_config(preset)[0]
-    cfg.env = {**multiamp.env_defaults(), **cfg.env}          # as a run's config.json holds it
+    cfg.env = multiamp.full_env(cfg.env)          # as a run's config.json holds it
     agent = PPO(gen.env_aow.NUM_OBS, gen.env_aow.NUM_ACTIONS, 1, cfg.ppo)
     agent.eval_mode()
     return (lambda obs: agent.act_inference(torch.as_tensor(obs))), asdict(cfg)

@@ -23,7 +23,7 @@ torch.set_num_threads(1)
 
 
 def make(n=3, weights=(1.0, 1.0, 1.0), workers=0, **kw):
-    return AowEnv(EnvConfig(num_envs=n, num_workers=workers, task_weights=weights, **kw))
+    return AowEnv(env_aow.env_config(num_envs=n, num_workers=workers, task_weights=weights, **kw))
 
 
 def zeros(env):
@@ -165,11 +165,25 @@ def test_geometry_alpha_and_gravity_of_a_pitched_base():
     assert env_aow.alpha_angle(env_aow.rot_matrix(quat))[0] == pytest.approx(0, abs=1e-6)
 
 
+def term_values(**inputs):
+    """Every REWARD_TERMS value (unweighted) of hand-made reward inputs: 1 robot unless given."""
+    from types import SimpleNamespace
+    x = SimpleNamespace(**{"tau": np.zeros((1, 16)), "q": Q0[None].copy(), "qd": np.zeros((1, 16)),
+                           "qd_prev": np.zeros((1, 16)), "dt": 0.02, "cmd": np.zeros((1, 3)),
+                           "lin_b": np.zeros((1, 3)), "ang_b": np.zeros((1, 3)), "alpha": np.array([0.0]),
+                           "height": np.array([0.5]), "front": np.array([0.0]), "standing": np.array([0.0]),
+                           "table_c": np.array([False]), "goal_dx": np.array([0.0]), "sit_joints": slice(None),
+                           **inputs})
+    return {name: value(x) for name, (_, _, value) in env_aow.REWARD_TERMS.items()}
+
+
 def test_reward_terms_against_the_tables():
     one = np.ones((2, 16))
     # command (1, 0, 0.5), base velocity (0.5, 0, 0), no yaw rate, goal 1.25 m ahead / behind
-    p = env_aow.table1_terms(2 * one, one, 0 * one, 0.02, np.array([[1.0, 0, 0.5]] * 2),
-                             np.array([[0.5, 0, 0]] * 2), np.zeros((2, 3)), np.array([1.25, -1.25]))
+    p = term_values(tau=2 * one, qd=one, qd_prev=0 * one, cmd=np.array([[1.0, 0, 0.5]] * 2),
+                    lin_b=np.array([[0.5, 0, 0]] * 2), ang_b=np.zeros((2, 3)), goal_dx=np.array([1.25, -1.25]),
+                    q=np.tile(Q0, (2, 1)), alpha=np.zeros(2), height=np.zeros(2), front=np.zeros(2),
+                    standing=np.zeros(2), table_c=np.zeros(2, bool))
     # Table I: ||tau||^2 = 16 * 2^2 = 64; ||qd||^2 = 16; qdd = (1 - 0) / 0.02 = 50 -> 16 * 2500
     assert (p["torque"][0], p["dof_vel"][0], p["dof_acc"][0]) == pytest.approx((64, 16, 40000))
     # |(1, 0) - (0.5, 0)|^2 / 0.25 = 1 -> e^-1; (0.5 - 0)^2 / 0.25 = 1 -> e^-1
@@ -181,27 +195,26 @@ def test_reward_terms_against_the_tables():
     q[0, 0] = 0.3
     qd = np.zeros((1, 16))
     qd[0, 3], qd[0, 7] = 2.0, 1.0                                   # front wheels
-    st = env_aow.table2_terms(np.array([math.pi / 4]), np.array([0.5]), np.array([1.0]),
-                               np.array([0.0]), q, qd, np.array([[0.5, 0, 0.2]]), np.zeros((1, 3)),
-                               np.zeros((1, 3)))
+    st = term_values(alpha=np.array([math.pi / 4]), front=np.array([1.0]), q=q, qd=qd,
+                     cmd=np.array([[0.5, 0, 0.2]]))
     assert st["alpha"][0] == pytest.approx(0.5)                     # (pi/2 - pi/4) / (pi/2)
     assert st["height"][0] == 0.5 and st["feet"][0] == 1.0
     assert st["wheels"][0] == 0.0                                   # (4 + 1) * (1 - f) = 0
     assert st["shoulder"][0] == pytest.approx(0.09)                 # 0.3^2
     assert st["stand_pose"][0] == pytest.approx(1.0)                # hind legs at q0
     assert st["track_lin"][0] == 0.0 and st["track_ang"][0] == 0.0  # gated by s = 0
-    st = env_aow.table2_terms(np.array([0.0]), np.array([0.5]), np.array([0.0]), np.array([1.0]),
-                               q, qd, np.array([[0.5, 0, 0.2]]), np.array([[0, 0, -0.25]]),
-                               np.array([[0.1, 0, 0]]))
+    st = term_values(standing=np.array([1.0]), q=q, qd=qd, cmd=np.array([[0.5, 0, 0.2]]),
+                     lin_b=np.array([[0, 0, -0.25]]), ang_b=np.array([[0.1, 0, 0]]))
     assert st["wheels"][0] == pytest.approx(5.0)                    # 2^2 + 1^2, front wheels up
     # exp(-4 (0.5 - 0.25)^2) = exp(-0.25); exp(-4 (0.2 - 0.1)^2) = exp(-0.04)
     assert (st["track_lin"][0], st["track_ang"][0]) == pytest.approx((math.exp(-0.25), math.exp(-0.04)))
-    sd = env_aow.table2_terms(np.array([math.pi / 4]), np.array([0.5]), np.array([1.0]), np.array([0.0]),
-                              Q0[None], np.ones((1, 16)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)))
+    sd = term_values(alpha=np.array([math.pi / 4]), front=np.array([1.0]), qd=np.ones((1, 16)))
     assert sd["un_stand"][0] == pytest.approx(1.5)                  # max(0.5 * 3, 0)
     assert sd["sit_down"][0] == pytest.approx(0.5)                  # (pi/4) / (pi/2)
     assert sd["sit_dof_vel"][0] == pytest.approx(16)
     assert sd["sit_dof_pos"][0] == pytest.approx(0.5)               # exp(0) * 0.5
+    # the legs-only form of r_dof_vel: 12 of the 16 unit speeds
+    assert term_values(qd=np.ones((1, 16)), sit_joints=env_aow.LEG_JOINTS)["sit_dof_vel"][0] == 12
 
 
 def test_joint_velocity_termination():
@@ -278,8 +291,8 @@ def test_duck_table_is_hit_by_a_robot_driving_upright():
 
 def test_table_contact_term_without_termination():
     # table_terminates off: the upright robot keeps touching; the `table` term is w * 1 * dt then
-    env = AowEnv(EnvConfig(num_envs=1, num_workers=0, task_weights=(0, 1, 0), table_terminates=False,
-                           weights={**EnvConfig().weights, "table": -3.0}))
+    env = AowEnv(env_aow.env_config(num_envs=1, num_workers=0, task_weights=(0, 1, 0), table_terminates=False,
+                           rewards={"table": -3.0}))
     env.reset()
     a = zeros(env)
     a[:, env_aow.WHEEL_JOINTS] = 1.0                                # 1 m/s into the table
@@ -339,15 +352,15 @@ def test_sit_buffer_set_between_iterations_and_settings_that_cannot_change():
     # the sit command at step 10; zero task reward for 0.3 / 0.02 = 15 steps, then (a
     # schedule's change, from the next reset on) for 0.1 / 0.02 = 5
     for buffer_s, zero_steps in ((0.3, 15), (0.1, 5)):
-        env.configure({"sit_buffer_s": buffer_s})
+        env.configure({"tasks.sit_buffer_s": buffer_s})
         env.reset()
         rew = [env.step(zeros(env))[1][0].item() for _ in range(30)]
         assert rew[10:10 + zero_steps] == [0.0] * zero_steps and rew[10 + zero_steps] != 0, buffer_s
     with pytest.raises(ValueError, match="buffer >= episode_s"):              # 0.2 + 1.9 >= 2.0
-        env.configure({"sit_buffer_s": 1.9})
-    with pytest.raises(ValueError, match=r"\['kp'\] cannot change mid-run"):
-        env.configure({"kp": 10.0})
-    assert env.cfg.sit_buffer_s == 0.1 and env.cfg.kp == 80.0                 # refused: nothing changed
+        env.configure({"tasks.sit_buffer_s": 1.9})
+    with pytest.raises(ValueError, match=r"\['control.kp'\] cannot change mid-run"):
+        env.configure({"control.kp": 10.0})
+    assert env.cfg.tasks.sit_buffer_s == 0.1 and env.cfg.control.kp == 80.0                 # refused: nothing changed
     env.close()
     with pytest.raises(ValueError, match="sit_buffer_s must be >= 0"):
         make(n=1, weights=(0, 0, 1), sit_buffer_s=-0.5)
@@ -589,7 +602,7 @@ def test_walk_prefix_share_set_between_iterations_takes_effect_at_the_next_reset
     # stand-up's share to 0, none of the episodes that start after it does
     env = make(n=8, weights=(0, 0, 1), walk_prefix_s=(0.1, 0.1))
     for shares, walking in (((1.0, 1.0), 8), ((1.0, 0.0), 0)):
-        env.configure({"walk_prefix_prob": shares})
+        env.configure({"tasks.walk_prefix_prob": shares})
         env.reset()
         assert int((env.step(zeros(env))[3]["state"]["phase"] == -1).sum()) == walking, shares
     env.close()
@@ -691,7 +704,7 @@ def test_drive_share_draws_the_drive_model_per_episode():
     np.testing.assert_array_equal(knee_moves(actuator_model=True, drive_share=0.0), ideal)   # no episode
     np.testing.assert_array_equal(knee_moves(actuator_model=True, drive_share=1.0), drive)   # every one
     env = make(n=32, weights=(1, 0, 0), actuator_model=True, drive_share=0.0)
-    env.configure({"drive_share": 0.5})                             # a schedule's ramp halfway
+    env.configure({"control.drive_share": 0.5})                             # a schedule's ramp halfway
     env.reset()
     (w,) = env.worlds
     assert 0.2 < w.drive_on.mean() < 0.8, w.drive_on.mean()         # 32 draws at p = 0.5: sd 0.09
@@ -894,8 +907,8 @@ def test_vel_limit_scale_loosens_the_limits_and_the_termination_can_be_off():
     qd = np.zeros(16)
     qd[2] = 20.0                      # LF_KFE at 20 rad/s: ~6.2 rad/s after the step's PD (measured)
     # the limit 2 rad/s x scale: 4 -> 8 (not passed), 2.5 -> 5 and 1 -> 2 (passed); off: never
-    for changes, ends in (({"vel_limit_scale": 4.0}, False), ({"vel_limit_scale": 2.5}, True),
-                          ({"vel_limit_scale": 1.0}, True), ({"joint_vel_termination": False}, False)):
+    for changes, ends in (({"disturb.vel_limit_scale": 4.0}, False), ({"disturb.vel_limit_scale": 2.5}, True),
+                          ({"disturb.vel_limit_scale": 1.0}, True), ({"disturb.joint_vel_termination": False}, False)):
         env.configure(changes)
         env.reset()
         set_state(env, 0, joint_vel=qd)
@@ -992,5 +1005,5 @@ def test_terrain_curriculum_moves_a_robot_up_after_a_long_walk_and_down_after_a_
     w._update_levels(tr)
     assert w.level.tolist() == [1, 0, 2]                         # a fall: down, never below 0
     env.close()
-    with pytest.raises(ValueError, match="terrain_start_level"):
+    with pytest.raises(ValueError, match="start_level < levels"):
         make(n=1, weights=(1, 0, 0), terrain=True, terrain_levels=3, terrain_start_level=3)

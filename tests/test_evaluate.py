@@ -139,11 +139,11 @@ def test_the_shipped_policy_is_the_preset_of_this_code(preset):
     about = json.loads((ROOT / "policies" / preset / "policy.json").read_text())
     shipped = multiamp.config_from_dict(about["config"])
     # a setting added since is at its default there: new fields default to the old behaviour
-    shipped.env = {**multiamp.env_defaults(), **shipped.env}
+    shipped.env = multiamp.full_env(shipped.env)
     today = multiamp.build_config(preset)[0]
-    today.env = {**multiamp.env_defaults(), **today.env}
+    today.env = multiamp.full_env(today.env)
     # where its files go and which checkpoints it keeps do not shape a policy
-    differ = [k for k, v in multiamp.all_settings(today).items() if k not in ("run_name", "env.num_workers", "keep_from")
+    differ = [k for k, v in multiamp.all_settings(today).items() if k not in ("run_name", "env.sim.num_workers", "keep_from")
               and json.dumps(v) != json.dumps(multiamp.all_settings(shipped).get(k))]
     assert not differ, f"the {preset} preset changed in {differ}: retrain and ship policies/{preset} again"
     actor = torch.jit.load(str(ROOT / "policies" / preset / "policy.pt"))
@@ -261,8 +261,8 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     trained = {**config, "env": {**config["env"], "pushes": True, "randomize_friction": True, "terrain": True,
                                  "walk_prefix_prob": [1.0, 0.75]}}
     calm = evaluate.env_config(trained, num_envs=2)
-    assert not (calm.pushes or calm.timed_pushes or calm.randomize_friction or calm.randomize_payload or calm.terrain)
-    assert calm.walk_prefix_prob == 1.0           # walk -> stand: every robot walks its 2 s first
+    assert not (calm.disturb.pushes or calm.disturb.timed_pushes or calm.disturb.randomize_friction or calm.disturb.randomize_payload or calm.terrain.on)
+    assert calm.tasks.walk_prefix_prob == 1.0           # walk -> stand: every robot walks its 2 s first
     # the duck row's robots, all ducks
     evaluate.env_aow.check_config(evaluate.env_config(trained, num_envs=2, task_weights=(0.0, 1.0, 0.0)))
     changed = {}
@@ -405,7 +405,7 @@ def test_export_writes_torchscript_onnx_and_a_contract_that_agree(tmp_path):
     import multiamp
     from ppo import PPO
     cfg = multiamp.build_config("smoke")[0]
-    cfg.env = {**multiamp.env_defaults(), **cfg.env}
+    cfg.env = multiamp.full_env(cfg.env)
     agent = PPO(63, 16, 1, cfg.ppo)
     agent.actor_critic.normalizer.update(torch.randn(64, 63) * 3 + 1)   # a normaliser that does something
     from dataclasses import asdict

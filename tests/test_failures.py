@@ -46,7 +46,7 @@ def error_lines(stderr: str) -> list:
     (["--set", "disc.batch_size=0"], "disc.batch_size=0: must be >= 1"),
     (["--set", "disc.reward=bce"], "disc.reward='bce'"),
     (["--set", "env.no_such=1"], "'env.no_such' names no setting"),
-    (["--set", "env.num_workers=9"], "num_workers must be in [0, num_envs]"),
+    (["--set", "env.sim.num_workers=9"], "num_workers must be in [0, num_envs]"),
     (["--device", "tpu"], "device='tpu': not a torch device"),
     (["--eval-robots", "0"], "--eval-robots 0"),
     (["--num-envs", "100000"], "num_envs=100000: would take about"),

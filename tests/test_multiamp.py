@@ -199,8 +199,8 @@ def test_every_experiment_preset_uses_only_styles_of_its_tasks():
 
 def test_set_overrides_nested_fields_and_names_unknown_keys():
     cfg = multiamp.build_config("duck_only")[0]
-    for item in ("env.table_terminates=false", "disc.style_weight=0.1", "ppo.num_steps=12",
-                 "task_weights=[0, 1, 2]", "run_name=abc", "env.weights.torque=-2e-5"):
+    for item in ("env.tasks.table_terminates=false", "disc.style_weight=0.1", "ppo.num_steps=12",
+                 "task_weights=[0, 1, 2]", "run_name=abc", "env.rewards.torque=-2e-5"):
         multiamp.apply_setting(cfg, *multiamp.parse_setting(item))
     assert cfg.env["table_terminates"] is False and cfg.disc.style_weight == 0.1
     assert cfg.ppo.num_steps == 12 and cfg.task_weights == (0, 1, 2) and cfg.run_name == "abc"
@@ -208,7 +208,7 @@ def test_set_overrides_nested_fields_and_names_unknown_keys():
     # one reward weight changes, the preset's others stay, the rest keep EnvConfig's
     assert cfg.env["weights"]["torque"] == -2e-5 and cfg.env["weights"]["dof_acc"] == -2.5e-7
     assert cfg.env["weights"]["lin_vel"] == 1.5
-    for bad in ("env.no_such_field=1", "ppo.nope=1", "other.iterations=3", "env.weights.nope=1"):
+    for bad in ("env.no_such_field=1", "ppo.nope=1", "other.iterations=3", "env.rewards.nope=1"):
         with pytest.raises(multiamp.ConfigError, match="names no setting"):
             multiamp.apply_setting(cfg, *multiamp.parse_setting(bad))
     with pytest.raises(multiamp.ConfigError, match="expected KEY=VALUE"):
@@ -217,7 +217,7 @@ def test_set_overrides_nested_fields_and_names_unknown_keys():
 
 @pytest.mark.parametrize("item, message", [
     ("ppo.learning_rate=abc", "expected a float"), ("iterations=1.5", "expected a int"),
-    ("env.table_terminates=1", "expected a bool"), ("ppo.actor_hidden=64", "expected a JSON list like [32, 32]"),
+    ("env.tasks.table_terminates=1", "expected a bool"), ("ppo.actor_hidden=64", "expected a JSON list like [32, 32]"),
     ("iterations=0", ">= 1"), ("device=tpu", "not a torch device")])
 def test_a_setting_of_the_wrong_type_or_range_is_refused_before_training(item, message):
     with pytest.raises(multiamp.ConfigError, match=re.escape(message)):
@@ -248,8 +248,8 @@ def test_show_prints_every_setting_with_its_source():
     assert lines["ppo.seed"].split()[1] == "4"                # PPO's seed follows seed
     assert lines["ppo.gamma"].split()[1:] == ["0.98", "--set"]
     assert lines["ppo.lam"].split()[1:] == ["0.95", "default"]
-    assert lines["env.weights.dof_acc"].split()[1] == "-2.5e-07"
-    assert "env.kp" in lines and "env.weights.sit_dof_pos" in lines   # EnvConfig's defaults too
+    assert lines["env.rewards.dof_acc"].split()[1] == "-2.5e-07"
+    assert "env.control.kp" in lines and "env.rewards.sit_dof_pos" in lines   # EnvConfig's defaults too
     assert len(lines) == len(multiamp.all_settings(cfg))
 
 
@@ -480,35 +480,36 @@ def test_the_loop_applies_the_schedule_before_each_iteration_and_logs_it(tmp_pat
     cfg = small_config(iterations=4)
     # the preset's 0.5 until iteration 2, then a ramp 0 -> 3 reaching 3 at 5: 0 at 2, 1 at 3
     cfg.env["sit_buffer_s"] = 0.5
-    cfg.schedule = {2: {"env.sit_buffer_s": {"ramp": [0.0, 3.0], "until": 5}}}
+    cfg.schedule = {2: {"env.tasks.sit_buffer_s": {"ramp": [0.0, 3.0], "until": 5}}}
     multiamp.learn(Configurable(8, episode_steps=100), [motion_sampler(0), None], cfg, tmp_path,
                    progress=False)
     steps = cfg.ppo.num_steps
     # before the first reset (its episodes start under iteration 0's settings), then before
     # each roll-out
-    assert seen == [({"sit_buffer_s": 0.5}, 0), ({"sit_buffer_s": 0.5}, 0), ({"sit_buffer_s": 0.5}, steps),
-                    ({"sit_buffer_s": 0.0}, 2 * steps), ({"sit_buffer_s": 1.0}, 3 * steps)]
+    b = "tasks.sit_buffer_s"
+    assert seen == [({b: 0.5}, 0), ({b: 0.5}, 0), ({b: 0.5}, steps), ({b: 0.0}, 2 * steps), ({b: 1.0}, 3 * steps)]
     with open(tmp_path / "metrics.csv") as f:
-        assert [float(r["schedule/env.sit_buffer_s"]) for r in csv.DictReader(f)] == [0.5, 0.5, 0.0, 1.0]
+        assert [float(r["schedule/env.tasks.sit_buffer_s"]) for r in csv.DictReader(f)] == [0.5, 0.5, 0.0, 1.0]
 
 
 def test_scheduled_values_by_hand():
-    schedule = {300: {"env.drive_share": {"ramp": [0.0, 1.0], "until": 600}},
-                1200: {"env.sit_buffer_s": 0.5, "env.drive_share": 0.25}}
-    assert multiamp.scheduled(schedule, 299) == {}
+    from env_aow import scheduled as multiamp_scheduled
+    schedule = {300: {"env.control.drive_share": {"ramp": [0.0, 1.0], "until": 600}},
+                1200: {"env.tasks.sit_buffer_s": 0.5, "env.control.drive_share": 0.25}}
+    assert multiamp_scheduled(schedule, 299) == {}
     # (450 - 300) / (600 - 300) = 0.5 of the way from 0 to 1; clipped at 1 past 600
-    assert multiamp.scheduled(schedule, 450) == {"env.drive_share": 0.5}
-    assert multiamp.scheduled(schedule, 900) == {"env.drive_share": 1.0}
-    assert multiamp.scheduled(schedule, 1200) == {"env.drive_share": 0.25, "env.sit_buffer_s": 0.5}
-    assert multiamp.scheduled({"300": schedule[300]}, 450) == {"env.drive_share": 0.5}   # JSON's keys
+    assert multiamp_scheduled(schedule, 450) == {"env.control.drive_share": 0.5}
+    assert multiamp_scheduled(schedule, 900) == {"env.control.drive_share": 1.0}
+    assert multiamp_scheduled(schedule, 1200) == {"env.control.drive_share": 0.25, "env.tasks.sit_buffer_s": 0.5}
+    assert multiamp_scheduled({"300": schedule[300]}, 450) == {"env.control.drive_share": 0.5}   # JSON's keys
 
 
 def test_a_schedule_that_cannot_run_is_refused_before_anything_is_built():
-    cases = [({-1: {"env.sit_buffer_s": 0.5}}, "iteration -1 must be an int >= 0"),
-             ({5: {"env.kp": 10.0}}, "env.kp cannot change mid-run"),
-             ({5: {"env.sit_buffer_s": "long"}}, "env.sit_buffer_s='long': expected a float"),
-             ({5: {"env.drive_share": {"ramp": [0.0, 1.0], "until": 5}}}, "a ramp is"),
-             ({5: {"env.drive_share": {"ramp": [0.0], "until": 9}}}, "a ramp is")]
+    cases = [({-1: {"env.tasks.sit_buffer_s": 0.5}}, "iteration -1 must be an int >= 0"),
+             ({5: {"env.control.kp": 10.0}}, "env.control.kp cannot change mid-run"),
+             ({5: {"env.tasks.sit_buffer_s": "long"}}, "env.tasks.sit_buffer_s='long': expected a float"),
+             ({5: {"env.control.drive_share": {"ramp": [0.0, 1.0], "until": 5}}}, "a ramp is"),
+             ({5: {"env.control.drive_share": {"ramp": [0.0], "until": 9}}}, "a ramp is")]
     for schedule, message in cases:
         cfg = multiamp.build_config("smoke")[0]
         cfg.schedule = schedule
@@ -516,7 +517,7 @@ def test_a_schedule_that_cannot_run_is_refused_before_anything_is_built():
             multiamp.check_settings(cfg)
     # a value in range at its own iteration but not at the ramp's end: env_aow's check, named
     cfg = multiamp.build_config("smoke")[0]
-    cfg.schedule = {2: {"env.drive_share": {"ramp": [0.0, 2.0], "until": 4}}}
+    cfg.schedule = {2: {"env.control.drive_share": {"ramp": [0.0, 2.0], "until": 4}}}
     with pytest.raises(multiamp.ConfigError, match=re.escape("drive_share must be in [0, 1]")):
         multiamp.build_aow(cfg)
 
@@ -526,13 +527,16 @@ def test_a_config_saved_with_curricula_loads_as_their_schedule():
            "vel_limit_from": 600, "vel_limit_start": 2.5, "vel_limit_iters": 1200, "sit_buffer_from": 1200,
            "sit_buffer_late_s": 0.5, "walk_prefix_prob": [1.0, 0.75], "walk_prefix_from": 1200,
            "task_weights_from": 0, "task_weights_late": [1.0, 1.0, 5.0]}
-    env, schedule = multiamp.upgrade_curricula(old)
-    assert env == {"actuator_model": True, "drive_share": 0.0, "joint_vel_termination": False,
-                   "walk_prefix_prob": [1.0, 1.0]}
+    import env_aow
+    env, schedule = env_aow.upgrade_settings(old)
+    assert env == {"rewards": {}, "control": {"actuator_model": True, "drive_share": 0.0},
+                   "disturb": {"joint_vel_termination": False}, "tasks": {"walk_prefix_prob": [1.0, 1.0]}}
     paper = multiamp.build_config("paper")[0].schedule
     assert json.dumps(schedule) == json.dumps(paper)                          # the same entries
-    with pytest.raises(multiamp.ConfigError, match="task_weights_from .* no longer supported"):
-        multiamp.upgrade_curricula({"task_weights_from": 1200})
+    with pytest.raises(ValueError, match="task_weights_from .* no longer supported"):
+        env_aow.upgrade_settings({"task_weights_from": 1200})
+    with pytest.raises(ValueError, match=r"\['no_such'\] are no longer known"):
+        env_aow.upgrade_settings({"kp": 80.0, "no_such": 1})
 
 
 def test_the_walk_tracking_errors_are_averaged_over_the_walk_robots_only():

@@ -55,7 +55,7 @@ def clean_up(pids):
 
 
 def make(n=4, workers=2, **kw):
-    return AowEnv(EnvConfig(num_envs=n, num_workers=workers, **kw))
+    return AowEnv(env_aow.env_config(num_envs=n, num_workers=workers, **kw))
 
 
 # a parent that holds an env with 2 workers, says their pids, then sleeps; "thread": the env is
@@ -64,9 +64,10 @@ PARENT = """
 import sys, threading, time
 sys.path.insert(0, {root!r})
 import torch
+import env_aow
 from env_aow import AowEnv, EnvConfig
 box = []
-build = lambda: box.append(AowEnv(EnvConfig(num_envs=4, num_workers=2)))
+build = lambda: box.append(AowEnv(env_aow.env_config(num_envs=4, num_workers=2)))
 if {in_thread}:
     worker = threading.Thread(target=build)
     worker.start()
@@ -175,8 +176,8 @@ import env_aow
 from env_aow import AowEnv, EnvConfig
 hook = env_aow._stop_at_exit
 env_aow._stop_at_exit = lambda: (print("exit hook", flush=True), hook())   # counts its calls
-AowEnv(EnvConfig(num_envs=4, num_workers=2)).close()
-envs = [AowEnv(EnvConfig(num_envs=4, num_workers=2)) for _ in range(2)]
+AowEnv(env_aow.env_config(num_envs=4, num_workers=2)).close()
+envs = [AowEnv(env_aow.env_config(num_envs=4, num_workers=2)) for _ in range(2)]
 envs[1].reset()
 print(*envs[0].worker_pids(), *envs[1].worker_pids(), flush=True)
 if {fail}:
@@ -244,9 +245,9 @@ def test_nonfinite_actions_are_zeroed_and_summed_over_workers():
 
 def test_large_builds_report_progress(capsys):
     spec = (np.arange(2), np.zeros(2, int), [0, 0])
-    env_aow.build_worlds(EnvConfig(num_envs=8), [spec], "worker 0")
+    env_aow.build_worlds(env_aow.env_config(num_envs=8), [spec], "worker 0")
     assert capsys.readouterr().err == ""                             # small: silent
-    worlds = env_aow.build_worlds(EnvConfig(num_envs=env_aow.BUILD_PROGRESS_ROBOTS), [spec, spec], "worker 1")
+    worlds = env_aow.build_worlds(env_aow.env_config(num_envs=env_aow.BUILD_PROGRESS_ROBOTS), [spec, spec], "worker 1")
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("env_aow: worker 1: 2/2 worlds built (4/4 robots, ")
     for world in worlds:
