@@ -111,6 +111,78 @@ def test_eq1_loss_and_its_gradient_on_a_linear_discriminator_by_hand():
     assert disc.head.bias.grad.item() == pytest.approx(2.0)
 
 
+def unit_normaliser(disc):
+    """Normaliser mean 0, std sqrt(var + eps) = 1 exactly: normalised d = raw d."""
+    norm = disc.normalizer
+    norm.mean.zero_()
+    norm.var.fill_(1.0 - norm.eps)
+    norm.count.fill_(1.0)
+    return disc
+
+
+def one_unit_disc():
+    """hidden=(1,): D(x) = 2 relu(x_1 + x_2) - 0.5 on the normalised x = d (P = 1, 2P = 2).
+    Its gradient is 2 (1, 1) where x_1 + x_2 > 0 and 0 elsewhere, so a penalty taken on the
+    wrong batch gives another number (a linear D has the same gradient everywhere)."""
+    disc = unit_normaliser(StyleDiscriminator(phi_dim=1, cfg=DiscConfig(hidden=(1,))))
+    with torch.no_grad():
+        disc.trunk[0].weight.copy_(torch.tensor([[1.0, 1.0]]))
+        disc.trunk[0].bias.zero_()
+        disc.head.weight.copy_(torch.tensor([[2.0]]))
+        disc.head.bias.fill_(-0.5)
+    return disc
+
+
+def test_eq1_with_different_data_and_policy_batches_by_hand():
+    disc = one_unit_disc()
+    d_data = torch.tensor([[1.0, 0.0], [0.0, 2.0]])      # x_1 + x_2 = 1, 2: the unit is on
+    d_policy = torch.tensor([[-1.0, 0.0], [0.0, -3.0]])  # x_1 + x_2 = -1, -3: the unit is off
+    loss, diag = discriminator_loss(disc, d_data, d_policy, w_gp=10.0)
+    # D_M = 2 * (1, 2) - 0.5 = (1.5, 3.5); D_B = 2 * 0 - 0.5 = (-0.5, -0.5)
+    assert diag["d_data"] == pytest.approx(2.5) and diag["d_policy"] == pytest.approx(-0.5)
+    # penalty on M: |2 (1, 1)|^2 = 8 for both rows. (On B it would be 0, on both 4.)
+    assert diag["grad_pen"] == pytest.approx(8.0)
+    # Eq. 1: E_M[(D - 1)^2] = (0.5^2 + 2.5^2) / 2 = (0.25 + 6.25) / 2 = 3.25
+    #        E_B[(D + 1)^2] = (0.5^2 + 0.5^2) / 2 = 0.25
+    #        w_gp / 2 * 8 = 5 * 8 = 40          -> L = 3.25 + 0.25 + 40 = 43.5
+    # targets swapped: E_M[(D + 1)^2] = (2.5^2 + 4.5^2) / 2 = 13.25, E_B[(D - 1)^2] = 1.5^2 = 2.25
+    #                  -> 13.25 + 2.25 + 40 = 55.5; penalty on B: 3.25 + 0.25 + 0 = 3.5
+    assert loss.item() == pytest.approx(43.5, rel=1e-6)
+    # data D > 0 on both rows, policy D < 0 on both -> accuracy (1 + 1) / 2 = 1
+    assert diag["accuracy"] == pytest.approx(1.0)
+    loss.backward()
+    # head weight v (= 2), with h = relu(x_1 + x_2): h_M = (1, 2), h_B = (0, 0)
+    # dL/dv = 2 E_M[(D - 1) h] + 2 E_B[(D + 1) h] + w_gp/2 d/dv E_M[|v u|^2]
+    #       = 2 (0.5 * 1 + 2.5 * 2) / 2 + 0 + 5 * d/dv (2 v^2) = 5.5 + 5 * 4 v = 5.5 + 40 = 45.5
+    # (targets swapped: 2 (2.5 * 1 + 4.5 * 2) / 2 + 40 = 51.5; penalty on B: 5.5)
+    assert disc.head.weight.grad.item() == pytest.approx(45.5, rel=1e-6)
+    # the penalty on its own: 8 on the data batch, 0 on the policy batch
+    assert gradient_penalty(disc, d_data).item() == pytest.approx(8.0)
+    assert gradient_penalty(disc, d_policy).item() == 0.0
+
+
+def test_update_trains_on_motion_data_as_data_and_the_buffer_as_policy(monkeypatch):
+    # M^walk holds only 3s, B^walk only 1s: each D step must get the 3s as d_data (target +1,
+    # penalised) and the 1s as d_policy (target -1)
+    import discriminator
+    P, K = 2, 8
+    calls = []
+
+    def spy(disc, d_data, d_policy, *args, **kw):
+        calls.append((d_data.clone(), d_policy.clone()))
+        return loss_fn(disc, d_data, d_policy, *args, **kw)
+    loss_fn = discriminator.discriminator_loss
+    monkeypatch.setattr(discriminator, "discriminator_loss", spy)
+    threes = lambda k: (torch.full((k, P), 3.0), torch.full((k, P), 3.0))
+    m = MultiStyleDiscriminators(["walk"], [threes], P, DiscConfig(hidden=(8,), batch_size=K, n_updates=2))
+    m.store(torch.ones(5, P), torch.ones(5, P), torch.zeros(5, dtype=torch.long), no_switch(5))
+    m.update()
+    assert len(calls) == 2                                        # n_updates passes, one style
+    for d_data, d_policy in calls:
+        assert torch.equal(d_data, torch.full((K, 2 * P), 3.0))
+        assert torch.equal(d_policy, torch.full((K, 2 * P), 1.0))
+
+
 def test_instance_noise_adds_its_expected_variance_to_eq1_and_never_touches_the_reward():
     # Linear D on the normalised input: D(x + n) = w.x + b + w.n, and w.n ~ N(0, s^2 ||w||^2).
     # E[(D + w.n -/+ 1)^2] = (D -/+ 1)^2 + s^2 ||w||^2 on each source, so with s = 0.5,
