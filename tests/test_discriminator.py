@@ -354,6 +354,37 @@ def test_transitions_land_in_their_own_styles_buffer_only():
 
 
 # --------------------------------------------------------------------------- container
+def test_reward_and_store_route_each_step_to_its_own_styles_discriminator():
+    # two styles with data and unlike D's (linear, normalised d = raw d, P = 1, d = (phi, phi')):
+    #   D^walk(d) = 2 phi,  D^duck(d) = 1 - phi';  "stand" is data-free
+    P = 1
+    m = MultiStyleDiscriminators(["walk", "stand", "duck"],
+                                 [gaussian_sampler(P), None, gaussian_sampler(P)], P, DiscConfig(hidden=()))
+    for i, w, b in ((0, [2.0, 0.0], 0.0), (2, [0.0, -1.0], 1.0)):
+        unit_normaliser(m.discs[i])
+        with torch.no_grad():
+            m.discs[i].head.weight.copy_(torch.tensor([w]))
+            m.discs[i].head.bias.fill_(b)
+    phi = torch.tensor([[1.0], [0.0], [-1.0], [0.0], [1.0], [1.0], [0.0]])        # (7, 1)
+    phi_next = torch.tensor([[0.0], [2.0], [0.0], [3.0], [0.0], [0.0], [2.0]])
+    style = torch.tensor([0, 2, 2, 0, 1, 0, 2])
+    switched = torch.tensor([False, False, False, False, False, True, True])
+    r = m.reward(phi, phi_next, style, switched)
+    # Eq. 2, softplus(D) = log(1 + e^D); in brackets what the other style's D would pay:
+    #   row 0 walk (1, 0):  D^walk = 2      -> log(1 + e^2)  = 2.126928  (D^duck = 1: 1.313262)
+    #   row 1 duck (0, 2):  D^duck = 1 - 2  -> log(1 + e^-1) = 0.313262  (D^walk = 0: 0.693147)
+    #   row 2 duck (-1, 0): D^duck = 1 - 0  -> log(1 + e)    = 1.313262  (D^walk = -2: 0.126928)
+    #   row 3 walk (0, 3):  D^walk = 0      -> log 2         = 0.693147  (D^duck = -2: 0.126928)
+    #   row 4 stand: data-free -> 0; rows 5 (walk), 6 (duck): switch steps -> 0
+    expected = [2.126928, 0.313262, 1.313262, 0.693147, 0.0, 0.0, 0.0]
+    assert r.tolist() == pytest.approx(expected, abs=1e-6)
+    # store files the same steps into their own buffers: walk rows 0, 3; duck rows 1, 2
+    m.store(phi, phi_next, style, switched)
+    assert m.buffers[0].contents().tolist() == [[1.0, 0.0], [0.0, 3.0]]
+    assert m.buffers[2].contents().tolist() == [[0.0, 2.0], [-1.0, 0.0]]
+    assert m.buffers[1] is None
+
+
 def test_data_free_styles_have_no_parameters_and_update_skips_them_and_empty_buffers():
     P = 50
     calls = []
