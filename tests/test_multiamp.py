@@ -6,6 +6,7 @@ policy, switched by the selector, circles under one style and drives straight un
 other, the discriminators, the routing into B^i, the style reward and PPO work together.
 """
 import csv
+import io
 import json
 import os
 import re
@@ -134,14 +135,35 @@ def test_late_checkpoints_are_kept_beside_the_latest(tmp_path):
         multiamp.build_config("smoke", sets=["keep_from=-1"])
 
 
-def test_checkpoint_is_written_atomically(tmp_path):
-    # save over an existing checkpoint leaves no temporary file and a loadable result
+def test_checkpoint_is_written_atomically(tmp_path, monkeypatch):
+    # a save that dies midway (a full disk, a kill) leaves the previous checkpoint whole
     samplers = [motion_sampler(0), None]
     cfg = small_config(iterations=1)
     agent, discs, _ = multiamp.learn(PointMassEnv(16), samplers, cfg, tmp_path, progress=False)
-    multiamp.save_checkpoint(tmp_path / "checkpoint.pt", agent, discs, cfg, 7)
+    path = tmp_path / "checkpoint.pt"
+    multiamp.save_checkpoint(path, agent, discs, cfg, 7)
     assert not list(tmp_path.glob("*.tmp"))
-    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["iteration"] == 7
+    before = path.read_bytes()
+    real_save = torch.save
+
+    def dying_save(obj, f):
+        # writes the first half of the real bytes to the file it is given, then fails
+        blob = io.BytesIO()
+        real_save(obj, blob)
+        Path(f).write_bytes(blob.getvalue()[:len(blob.getvalue()) // 2])
+        raise OSError("No space left on device")
+    monkeypatch.setattr(multiamp.torch, "save", dying_save)
+    with pytest.raises(OSError, match="No space left"):
+        multiamp.save_checkpoint(path, agent, discs, cfg, 8)
+    # a save straight to the path would have cut it in half
+    assert path.read_bytes() == before
+    assert torch.load(path, weights_only=False)["iteration"] == 7
+    # the half-written temporary file stays beside it for now (not cleaned up on failure)
+    assert [p.name for p in tmp_path.glob("*.tmp")] == ["checkpoint.pt.tmp"]
+    monkeypatch.undo()
+    multiamp.save_checkpoint(path, agent, discs, cfg, 9)            # the next save replaces both
+    assert not list(tmp_path.glob("*.tmp"))
+    assert torch.load(path, weights_only=False)["iteration"] == 9
 
 
 # ---- configurations that cannot work stop with a clear error before any training ----
