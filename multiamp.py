@@ -619,12 +619,12 @@ def keep_checkpoint(path: Path, cfg: TrainConfig, iteration: int) -> None:
 
 
 def read_checkpoint(path: Path) -> dict:
-    """evaluate.load_run (weights_only=True) of a checkpoint with everything a resume needs;
+    """ppo.load_run (weights_only=True) of a checkpoint with everything a resume needs;
     a ConfigError naming the file if it is not one."""
-    import evaluate
+    from ppo import CheckpointError, load_run
     try:
-        return evaluate.load_run(path, keys=("iteration", "ppo", "discs", "config", "rng"))[0]
-    except evaluate.EvalError as err:
+        return load_run(path, keys=("iteration", "ppo", "discs", "config", "rng"))
+    except CheckpointError as err:
         raise ConfigError(str(err)) from None
 
 

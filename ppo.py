@@ -19,6 +19,9 @@ What is here, top to bottom:
   RolloutStorage   T steps x N envs of one roll-out
   PPO              act -> store (T times) -> finish_rollout -> update
   export_actor     actor + normaliser as a TorchScript file returning the mean action
+  load_run, agent_from, load_policy
+                   a training checkpoint or a shipped policy read back, CheckpointError
+                   (one line naming the file) for anything else
 
 Choices worth knowing:
   - Advantages are normalised once per roll-out (over all T x N samples), as the rsl_rl
@@ -43,8 +46,10 @@ Dimensions used in shape comments:
 from __future__ import annotations
 
 import copy
+import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NamedTuple
 
 import torch
@@ -562,3 +567,64 @@ def export_actor(ppo: PPO, path: str) -> None:
     module = _DeployedActor(copy.deepcopy(ac.normalizer), copy.deepcopy(ac.actor)).cpu().eval()
     module.requires_grad_(False)                 # inference: plain tensors out, no autograd graph
     torch.jit.script(module).save(path)
+
+
+# ---------------------------------------------------------------------------------------
+# Reading back: a training checkpoint {"iteration", "ppo": PPO.state_dict(), "config": the
+# run's settings as a dict, ...}, or a shipped policy (export_actor's policy.pt with a
+# policy.json beside it holding "iteration" and "config")
+# ---------------------------------------------------------------------------------------
+class CheckpointError(ValueError):
+    """A file that is not a checkpoint or a shipped policy; one line, naming the file."""
+
+
+def _first_line(err: Exception, width: int = 120) -> str:
+    return f"{type(err).__name__}: {(str(err).splitlines() or [''])[0][:width]}"
+
+
+def load_run(path, keys=("iteration", "ppo", "config")) -> dict:
+    """A checkpoint's state, loaded with weights_only=True (no code runs from the file);
+    CheckpointError naming it unless it is a dict holding `keys`."""
+    if not Path(path).is_file():
+        raise CheckpointError(f"no checkpoint at {path}; train first (`make train`)")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:           # truncated, empty, random bytes, or not ours
+        raise CheckpointError(f"{path}: not a readable checkpoint ({_first_line(err)})") from None
+    if not isinstance(state, dict) or not set(keys) <= set(state):
+        lacks = sorted(set(keys) - set(state if isinstance(state, dict) else ()))
+        raise CheckpointError(f"{path}: not a multiamp checkpoint (it lacks {lacks})")
+    return state
+
+
+def agent_from(state: dict, num_obs: int, num_actions: int) -> PPO:
+    """The PPO agent (policy, value, observation normaliser) of a load_run state, in
+    evaluation mode; its settings are state["config"]["ppo"]."""
+    try:
+        agent = PPO(num_obs, num_actions, 1, config_from_dict(state["config"]["ppo"]))
+    except (ValueError, TypeError, KeyError, AttributeError) as err:
+        raise CheckpointError(f"checkpoint settings: {err}") from None
+    try:
+        agent.load_state_dict(state["ppo"])
+    except (RuntimeError, KeyError) as err:      # another network's shapes, a foreign dict
+        raise CheckpointError(f"checkpoint weights do not fit its settings ({_first_line(err)})") from None
+    agent.eval_mode()
+    return agent
+
+
+def load_policy(path, num_obs: int, num_actions: int):
+    """A checkpoint, or a shipped policy.pt (TorchScript) with its policy.json beside.
+    -> (act: raw obs (n, O) -> mean actions (n, A), the run's settings, its iteration)"""
+    path = Path(path)
+    if path.name != "policy.pt":
+        state = load_run(path)
+        return agent_from(state, num_obs, num_actions).act_inference, state["config"], state["iteration"]
+    about = path.with_name("policy.json")
+    if not path.is_file() or not about.is_file():
+        raise CheckpointError(f"{path}: a shipped policy needs policy.pt and policy.json")
+    try:
+        module, meta = torch.jit.load(str(path)), json.loads(about.read_text())
+        config, iteration = meta["config"], meta["iteration"]
+    except Exception as err:           # not TorchScript, not JSON, or lacking a key
+        raise CheckpointError(f"{path}: not a shipped policy ({_first_line(err)})") from None
+    return (lambda obs: module(obs.float()).detach()), config, iteration

@@ -487,3 +487,61 @@ def test_a_saved_config_with_a_retired_setting_loads_only_at_the_value_now_run()
         ppo.config_from_dict({**saved, "max_std": 0.1})
     with pytest.raises(TypeError, match="no_such_field"):          # an unknown name is not retired
         ppo.config_from_dict({**saved, "no_such_field": 1})
+
+
+def test_the_loaders_refuse_what_is_not_a_checkpoint_or_a_shipped_policy_in_one_line(tmp_path):
+    import json
+    import random
+    from dataclasses import asdict
+    import ppo
+    noise = tmp_path / "checkpoint.pt"
+    noise.write_bytes(random.Random(0).randbytes(4096))
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"iteration": 3, "ppo": {}}, foreign)                 # a dict lacking "config"
+    listed = tmp_path / "listed.pt"
+    torch.save([1, 2, 3], listed)                                    # not a dict at all
+    cases = {noise: f"{noise}: not a readable checkpoint (", tmp_path / "none.pt": "no checkpoint at",
+             foreign: f"{foreign}: not a multiamp checkpoint (it lacks ['config'])",
+             listed: "it lacks ['config', 'iteration', 'ppo']"}
+    for path, message in cases.items():
+        with pytest.raises(ppo.CheckpointError) as err:
+            ppo.load_run(path)
+        assert message in str(err.value) and "\n" not in str(err.value)
+    # settings that are no PPOConfig, weights of another network: named, in one line
+    with pytest.raises(ppo.CheckpointError, match=r"^checkpoint settings: .*no_such_field"):
+        ppo.agent_from({"config": {"ppo": {"no_such_field": 1}}, "ppo": {}}, 6, 2)
+    other = PPO(7, 2, 1, small_cfg())                                 # 7 observations, not 6
+    state = {"config": {"ppo": asdict(small_cfg())}, "ppo": other.state_dict()}
+    with pytest.raises(ppo.CheckpointError, match=r"^checkpoint weights do not fit its settings \(RuntimeError"):
+        ppo.agent_from(state, 6, 2)
+    # a shipped policy: both files needed; random bytes for TorchScript, a policy.json without "config"
+    shipped = tmp_path / "ship" / "policy.pt"
+    shipped.parent.mkdir()
+    shipped.write_bytes(noise.read_bytes())
+    with pytest.raises(ppo.CheckpointError, match="needs policy.pt and policy.json"):
+        ppo.load_policy(shipped, 6, 2)
+    (shipped.parent / "policy.json").write_text(json.dumps({"iteration": 1}))
+    with pytest.raises(ppo.CheckpointError, match=r"policy.pt: not a shipped policy \("):
+        ppo.load_policy(shipped, 6, 2)
+    export_actor(PPO(6, 2, 1, small_cfg()), str(shipped))
+    with pytest.raises(ppo.CheckpointError, match=r"not a shipped policy \(KeyError: 'config'\)"):
+        ppo.load_policy(shipped, 6, 2)
+
+
+def test_the_loaders_give_back_the_saved_agent_and_the_exported_actor(tmp_path):
+    import json
+    from dataclasses import asdict
+    import ppo
+    agent = PPO(6, 2, 1, small_cfg())
+    agent.actor_critic.normalizer.update(torch.randn(64, 6) * 3 + 1)
+    path = tmp_path / "checkpoint.pt"
+    torch.save({"iteration": 7, "ppo": agent.state_dict(), "config": {"ppo": asdict(small_cfg())}}, path)
+    act, config, iteration = ppo.load_policy(path, 6, 2)
+    probe = torch.randn(5, 6)
+    assert iteration == 7 and config["ppo"]["num_steps"] == small_cfg().num_steps
+    assert torch.equal(act(probe), agent.act_inference(probe))
+    export_actor(agent, str(tmp_path / "policy.pt"))
+    (tmp_path / "policy.json").write_text(json.dumps({"iteration": 7, "config": config}))
+    act, _, iteration = ppo.load_policy(tmp_path / "policy.pt", 6, 2)
+    torch.testing.assert_close(act(probe.double()), agent.act_inference(probe), rtol=0, atol=1e-6)
+    assert iteration == 7 and not act(probe).requires_grad
