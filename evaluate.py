@@ -1,27 +1,26 @@
-"""Using a trained Multi-AMP policy: the skills table, a GIF of the showcase, plots, export.
+"""Using a trained Multi-AMP policy: the skills table, robustness, export, a GIF of the showcase.
 
 Paper: Vollenweider et al., arXiv:2203.14912. Sec. III: the skills a policy must show
 (walk with velocity tracking, duck under a table, stand up on the hind wheels, drive on
 two wheels, sit down again) and the selector switches between them; Sec. III-B: the
-sit-down's touchdown, gentler with the reversed stand-up as its prior.
+sit-down's touchdown, gentler with the reversed stand-up as its prior; Sec. III-C: the
+disturbances the policy is trained against.
 
-  eval   fixed-seed episodes of every skill the run trained -> a table and eval.json, with
-         a style-fidelity score per style with data (does the policy move like its clips?)
+  eval        fixed-seed episodes of every skill the run trained -> a table and eval.json, with
+              a style-fidelity score per style with data (does the policy move like its clips?)
   robustness  every skill under one disturbance at a time (Sec. III-C) -> eval.json's "robustness"
-  export TorchScript, ONNX and policy.json (observation columns and scales, action meaning,
-         joint order, gains, rates) of a checkpoint
-  play   a scripted tour of the selector changes -> play.gif, curves.png, policy.pt; with
-         --gui a live PyBullet window instead, one robot steered by keys
+  export      TorchScript, ONNX and policy.json (observation columns and scales, action meaning,
+              joint order, gains, rates) of a checkpoint
+  play        a scripted tour of the selector changes -> play.gif, curves.png, policy.pt; with
+              --gui a live PyBullet window instead, one robot steered by keys
 
-Shell: python evaluate.py eval --checkpoint runs/paper/checkpoint.pt [--robots 32] [--action-noise STD]
-       [--noise-on legs]
+Shell: python evaluate.py eval --checkpoint runs/paper/checkpoint.pt [--robots 32]
        python evaluate.py play --run-name paper
-A checkpoint carries its settings (multiamp.py writes them), so this file needs only
-env_aow.py, ppo.py and motion_data.py beside it. Every robot is scored on its FIRST episode,
-under the policy's mean action (--action-noise: with that noise added), CALM: no
-pushes, no randomised friction or payload.
+A checkpoint carries its settings (multiamp.py writes them; ppo.py reads them back), so this
+file needs only env_aow.py, ppo.py and motion_data.py beside it. Every robot is scored on its
+FIRST episode, under the policy's mean action, CALM: no pushes, no randomised friction or payload.
 Imports: numpy, torch, pybullet, matplotlib, pillow, onnx (export only), env_aow, ppo, motion_data.
-Dimensions: T steps, N robots.
+Dimensions: T steps, N robots, P = 50 phi dims.
 """
 from __future__ import annotations
 
@@ -39,56 +38,22 @@ import torch
 
 import env_aow
 import motion_data as md
+import ppo
 from env_aow import PHASE_SIT, PHASE_STOOD
-from ppo import PPO, export_actor
-from ppo import config_from_dict as ppo_config_from_dict
+from ppo import CheckpointError
 
 ROOT = Path(__file__).resolve().parent
 
 
 class EvalError(ValueError):
-    """A checkpoint or run that cannot be evaluated; one line, naming the file."""
-
-
-def load_run(path: Path, keys=("iteration", "ppo", "config")):
-    """(checkpoint state, its settings as a dict) of a multiamp.py checkpoint, loaded with
-    weights_only=True (no code runs from the file); an EvalError naming it otherwise."""
-    if not Path(path).is_file():
-        raise EvalError(f"no checkpoint at {path}; train first (`make train`)")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:           # truncated, empty, random bytes, or not ours
-        first = (str(err).splitlines() or [""])[0][:120]
-        raise EvalError(f"{path}: not a readable checkpoint ({type(err).__name__}: {first})") from None
-    if not isinstance(state, dict) or not set(keys) <= set(state):
-        raise EvalError(f"{path}: not a multiamp checkpoint (it lacks {sorted(set(keys) - set(state or {}))})")
-    return state, state["config"]
-
-
-def agent_from(state: dict, config: dict):
-    """The checkpoint's PPO agent (policy, value, observation normaliser) in evaluation mode."""
-    try:
-        ppo = ppo_config_from_dict(config["ppo"])
-    except ValueError as err:
-        raise EvalError(f"checkpoint settings: {err}") from None
-    agent = PPO(env_aow.NUM_OBS, env_aow.NUM_ACTIONS, 1, ppo)
-    agent.load_state_dict(state["ppo"])
-    agent.eval_mode()
-    return agent
+    """A run or an option that cannot be evaluated; one line, naming the file or the option.
+    (A file that is no checkpoint or shipped policy is ppo.CheckpointError, printed alike.)"""
 
 
 def load_policy(path: Path):
-    """A checkpoint.pt, or a shipped policy.pt (TorchScript) with its policy.json beside.
-    -> (act: raw obs (N, O) -> mean actions (N, A), the run's settings, its iteration)"""
-    path = Path(path)
-    if path.name == "policy.pt":
-        about = path.with_name("policy.json")
-        if not path.is_file() or not about.is_file():
-            raise EvalError(f"{path}: a shipped policy needs policy.pt and policy.json")
-        module, meta = torch.jit.load(str(path)), json.loads(about.read_text())
-        return (lambda obs: module(obs.float()).detach()), meta["config"], meta["iteration"]
-    state, config = load_run(path)
-    return agent_from(state, config).act_inference, config, state["iteration"]
+    """ppo.load_policy for this robot: a checkpoint.pt, or a shipped policy.pt with its
+    policy.json. -> (act: raw obs (N, O) -> mean actions (N, A), the run's settings, its iteration)"""
+    return ppo.load_policy(path, env_aow.NUM_OBS, env_aow.NUM_ACTIONS)
 
 
 # what a training run may randomise, switched off for the evaluation (the robustness table
@@ -243,13 +208,12 @@ def auc(scores_pos: np.ndarray, scores_neg: np.ndarray) -> float:
 
 def two_sample_score(x_policy: np.ndarray, x_data: np.ndarray, floors: np.ndarray, seed: int = 0,
                      steps: int = 300, robots: np.ndarray = None) -> dict:
-    """x_*: (n, D) transitions, floors: (D,). A fresh MLP classifier trained on half of each
-    sample and scored on the other half: its ROC AUC (0.5: indistinguishable, 1: apart); the
-    mean distance of a policy transition to its nearest data transition, RMS over columns in
-    units of max(pooled std, floor); and the columns whose means differ most in those units.
-    robots (n,): which robot made each policy transition; adds that distance per robot and
-    its 95 % interval over robots resampled (nn_ci)."""
-    rng, gen = np.random.default_rng(seed), torch.Generator().manual_seed(seed)
+    """x_*: (n, D) transitions, floors: (D,). A fresh MLP classifier's ROC AUC (0.5:
+    indistinguishable, 1: apart); the mean distance of a policy transition to its nearest data
+    transition, RMS over columns in units of max(pooled std, floor); and the columns whose
+    means differ most in those units. robots (n,): which robot made each policy transition;
+    adds that distance per robot and its 95 % interval over robots resampled (nn_ci)."""
+    rng = np.random.default_rng(seed)
     n = min(len(x_policy), len(x_data), STYLE_SAMPLES)
     kept = np.linspace(0, len(x_policy) - 1, n).astype(int)
     x_p = x_policy[kept]
@@ -258,26 +222,9 @@ def two_sample_score(x_policy: np.ndarray, x_data: np.ndarray, floors: np.ndarra
     z_p, z_d = x_p / scale, x_d / scale
     noisy = [torch.as_tensor((z + rng.normal(size=z.shape) * floors / scale).astype(np.float32))
              for z in (z_p, z_d)]
-    halves = [rng.permutation(n) for _ in range(2)]
-    train = [z[h[: n // 2]] for z, h in zip(noisy, halves)]
-    test = [z[h[n // 2:]] for z, h in zip(noisy, halves)]
-    mean = torch.cat(train).mean(0)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        net = torch.nn.Sequential(torch.nn.Linear(z_p.shape[1], 64), torch.nn.ReLU(),
-                                  torch.nn.Linear(64, 64), torch.nn.ReLU(), torch.nn.Linear(64, 1))
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
-    x_train, y_train = torch.cat(train) - mean, torch.cat([torch.ones(len(train[0])), torch.zeros(len(train[1]))])
-    for _ in range(steps):
-        idx = torch.randint(len(x_train), (256,), generator=gen)
-        loss = torch.nn.functional.binary_cross_entropy_with_logits(net(x_train[idx]).squeeze(-1), y_train[idx])
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    with torch.no_grad():
-        score = auc(net(test[0] - mean).squeeze(-1).numpy(), net(test[1] - mean).squeeze(-1).numpy())
+    score = classifier_auc(*noisy, rng, seed, steps)
     zp, zd = torch.as_tensor(z_p), torch.as_tensor(z_d)
-    nearest = torch.cat([torch.cdist(chunk, zd).min(1).values for chunk in zp.split(1024)])
+    nearest = torch.cat([torch.cdist(chunk, zd).min(1).values for chunk in zp.split(1024)])   # (n,)
     gap = np.abs(z_p.mean(0) - z_d.mean(0))                                          # (D,)
     names = phi_names()
     out = {"auc": score, "nn_distance": float(nearest.mean() / math.sqrt(z_p.shape[1])), "transitions": int(n),
@@ -290,22 +237,37 @@ def two_sample_score(x_policy: np.ndarray, x_data: np.ndarray, floors: np.ndarra
     return out
 
 
-def nn_resampled(by_robot: list, rng, resamples: int) -> np.ndarray:
-    """The mean distance of each of `resamples` draws of as many robots, with replacement,
-    from by_robot [[robot, mean distance, transitions], ...]: a robot counts by its transitions."""
+def classifier_auc(policy: torch.Tensor, data: torch.Tensor, rng, seed: int, steps: int) -> float:
+    """An MLP trained for `steps` Adam steps to tell policy (n, D) from data (n, D) on a random
+    half of each, its ROC AUC on the other halves."""
+    n, gen = len(policy), torch.Generator().manual_seed(seed)
+    halves = [rng.permutation(n) for _ in range(2)]
+    train = [z[h[: n // 2]] for z, h in zip((policy, data), halves)]
+    test = [z[h[n // 2:]] for z, h in zip((policy, data), halves)]
+    mean = torch.cat(train).mean(0)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        net = torch.nn.Sequential(torch.nn.Linear(policy.shape[1], 64), torch.nn.ReLU(),
+                                  torch.nn.Linear(64, 64), torch.nn.ReLU(), torch.nn.Linear(64, 1))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    x_train, y_train = torch.cat(train) - mean, torch.cat([torch.ones(len(train[0])), torch.zeros(len(train[1]))])
+    for _ in range(steps):
+        idx = torch.randint(len(x_train), (256,), generator=gen)
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(net(x_train[idx]).squeeze(-1), y_train[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        return auc(net(test[0] - mean).squeeze(-1).numpy(), net(test[1] - mean).squeeze(-1).numpy())
+
+
+def nn_interval(by_robot: list, resamples: int = 2000, seed: int = 0) -> tuple:
+    """95 % percentile-bootstrap interval over robots of the nn_distance: `resamples` draws of
+    as many robots, with replacement, from by_robot [[robot, mean distance, transitions], ...],
+    each drawn robot counting by its transitions."""
     _, m, c = np.asarray(by_robot, dtype=float).T                                  # (R,) each
-    draws = rng.multinomial(len(m), np.full(len(m), 1.0 / len(m)), size=resamples)  # (B, R)
-    return (draws @ (m * c)) / (draws @ c)
-
-
-def nn_interval(by_robot: list, other: list = None, resamples: int = 2000, seed: int = 0) -> tuple:
-    """95 % percentile-bootstrap interval over robots of the nn_distance, or with `other` (a
-    second policy's nn_by_robot, drawn independently) of the ratio nn_distance / other's."""
-    rng = np.random.default_rng(seed)
-    x = nn_resampled(by_robot, rng, resamples)
-    if other is not None:
-        x = x / nn_resampled(other, rng, resamples)
-    return tuple(float(v) for v in np.percentile(x, [2.5, 97.5]))
+    draws = np.random.default_rng(seed).multinomial(len(m), np.full(len(m), 1.0 / len(m)), size=resamples)  # (B, R)
+    return tuple(float(v) for v in np.percentile((draws @ (m * c)) / (draws @ c), [2.5, 97.5]))
 
 
 def style_transitions(records: dict, alive: np.ndarray, style: int) -> np.ndarray:
@@ -353,29 +315,6 @@ def json_safe(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
-NOISE_JOINTS = {"all": np.arange(env_aow.NUM_ACTIONS), "legs": md.LEG_JOINTS, "wheels": md.WHEEL_JOINTS}
-
-
-def noise_std(action_noise: float, noise_on: str = "all") -> np.ndarray:
-    """(A,) std of with_noise: action_noise on the joints NOISE_JOINTS[noise_on], 0 elsewhere."""
-    if not action_noise >= 0:
-        raise EvalError(f"--action-noise {action_noise}: must be >= 0 (0: the mean action)")
-    if noise_on not in NOISE_JOINTS:
-        raise EvalError(f"--noise-on {noise_on}: one of {', '.join(NOISE_JOINTS)}")
-    std = np.zeros(env_aow.NUM_ACTIONS, np.float32)
-    std[NOISE_JOINTS[noise_on]] = action_noise
-    return std
-
-
-def with_noise(act, std, seed: int):
-    """act plus N(0, std^2) on every action from a generator of its own (std 0: act itself):
-    the policy as training samples it, when std is its learned action std (a float or (A,))."""
-    if np.all(np.asarray(std) == 0):
-        return act
-    gen, std = torch.Generator().manual_seed(seed), torch.as_tensor(std, dtype=torch.float32)
-    return lambda obs: act(obs) + std * torch.randn(obs.shape[0], env_aow.NUM_ACTIONS, generator=gen)
-
-
 def skill_episodes(act, config: dict, task: str, episodes: int, seed: int, **overrides):
     """Every robot on `task` for one episode (run_episodes) -> (states, alive, fell, dt)."""
     weights = tuple(float(t == task) for t in env_aow.AowEnv.TASK_NAMES)
@@ -388,26 +327,26 @@ def skill_episodes(act, config: dict, task: str, episodes: int, seed: int, **ove
         env.close()
 
 
-def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = None,
-             action_noise: float = 0.0, noise_on: str = "all") -> dict:
-    """The skills table of the README, written to eval.json in out_dir (default: beside path);
-    with action_noise > 0 the actions of the joints noise_on (all, legs, wheels) carry that
-    noise and the file is eval_noise<std>.json (eval_noise<std>_legs.json, ...)."""
+def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = None) -> dict:
+    """The skills table of the README, written to eval.json in out_dir (default: beside path)."""
     if episodes < 1:
         raise EvalError(f"--robots {episodes}: evaluate at least one robot per skill")
-    std = noise_std(action_noise, noise_on)
     act, config, iteration = load_policy(path)
-    weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
     table = {"checkpoint": str(path), "iteration": iteration, "robots": episodes}
-    if action_noise:
-        table["action_noise"] = action_noise
-        if noise_on != "all":
-            table["action_noise_on"] = noise_on
+    styled = skill_rows(table, act, config, episodes, seed)
+    table["style"] = {name: style_score(name, *records) for name, records in styled.items()}
+    write_eval(Path(out_dir or Path(path).parent) / "eval.json", table)
+    return table
+
+
+def skill_rows(table: dict, act, config: dict, episodes: int, seed: int) -> dict:
+    """The rows of every task the run trained, into table. -> style: the episodes that show it"""
+    weight = dict(zip(env_aow.AowEnv.TASK_NAMES, config["task_weights"]))
 
     def episodes_of(task: str, **overrides):
-        return skill_episodes(with_noise(act, std, seed), config, task, episodes, seed, **overrides)
+        return skill_episodes(act, config, task, episodes, seed, **overrides)
 
-    styled = {}                                       # style -> the episodes that show it
+    styled = {}
     if weight["walk"] > 0:
         styled["walk"] = episodes_of("walk")
         table["walk"] = walk_metrics(*styled["walk"])
@@ -425,10 +364,7 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
                 table["sitdown"] = sit
                 table["switch_stand_to_sit"] = {"success_rate": sit["success_rate"]}
                 styled["sit"] = records
-    table["style"] = {name: style_score(name, *records) for name, records in styled.items()}
-    name = "eval" if not action_noise else f"eval_noise{action_noise:g}" + ("" if noise_on == "all" else f"_{noise_on}")
-    write_eval(Path(out_dir or Path(path).parent) / f"{name}.json", table)
-    return table
+    return styled
 
 
 def write_eval(out: Path, table: dict) -> None:
@@ -456,6 +392,19 @@ def read_eval(path: Path) -> dict:
 
 def same_policy(a: dict, b: dict) -> bool:
     return (a.get("checkpoint"), a.get("iteration")) == (b.get("checkpoint"), b.get("iteration"))
+
+
+def format_eval(table: dict) -> str:
+    lines = [f"evaluation of {table['checkpoint']} (iteration {table['iteration']}, "
+             f"{table['robots']} robots per skill, fixed seed)"]
+    lines += [f"  {skill:22s} " + ", ".join(f"{k} {v:.3f}" for k, v in values.items())
+              for skill, values in table.items() if isinstance(values, dict) and skill != "style"]
+    for name, v in table.get("style", {}).items():     # 0.5: moves like its data
+        gaps = ", ".join(f"{col} {gap}" for col, gap in v.get("largest_gaps", []))
+        ci = " ({:.3f}-{:.3f})".format(*v["nn_ci"]) if "nn_ci" in v else ""
+        lines.append(f"  {'style ' + name:22s} auc {v['auc']:.3f}, nn_distance {v['nn_distance']:.3f}{ci}, "
+                     f"{v['transitions']} transitions; largest gaps: {gaps}")
+    return "\n".join(lines)
 
 
 # ========== robustness (Sec. III-C): the skills under the disturbances the paper trains against
@@ -541,36 +490,6 @@ def robustness(path: Path, episodes: int = 16, seed: int = 12345, out_dir: Path 
     return rows
 
 
-# how a walk command is carried out: the base's speed and yaw rate, the hip ab/adduction
-# (the teacher steers with it) and the wheel speeds (a turn on wheels needs them to differ)
-GAIT_COLUMNS = ("base vx", "base wz", *(f"{leg}_HAA q" for leg in md.LEGS),
-                *(f"{leg}_WHEEL qd" for leg in md.LEGS))
-
-
-def walk_gait(path: Path, commands, robots: int = 4, seed: int = 12345, settle_s: float = 2.0) -> dict:
-    """The walk under each fixed (vx, yaw) command by the mean action: GAIT_COLUMNS averaged
-    over the robot-steps after settle_s of the robots still up, and the robots that fell."""
-    act, config, _ = load_policy(path)
-    names = phi_names()
-    rows = {}
-    for vx, yaw in commands:
-        s, alive, fell, dt = skill_episodes(act, config, "walk", robots, seed, cmd_vx=(vx, vx), cmd_yaw=(yaw, yaw))
-        start = int(settle_s / dt)
-        phi = s["phi"][start:][alive[start:]]                                # (steps up, 2 P)
-        rows[(vx, yaw)] = {"fell": int(fell.sum()),
-                           **{c: float(np.mean(phi[:, names.index(c)])) if len(phi) else math.nan
-                              for c in GAIT_COLUMNS}}
-    return rows
-
-
-def format_gait(rows: dict, robots: int, settle_s: float = 2.0) -> str:
-    lines = [f"walk by the mean action, {robots} robots per command (means after the first {settle_s:g} s; "
-             f"q in rad, qd in rad/s)", "  vx    yaw  fell " + " ".join(f"{c:>11s}" for c in GAIT_COLUMNS)]
-    lines += [f"  {vx:+.1f}  {yaw:+.1f}  {row['fell']:4d} " + " ".join(f"{row[c]:11.2f}" for c in GAIT_COLUMNS)
-              for (vx, yaw), row in rows.items()]
-    return "\n".join(lines)
-
-
 def format_robustness(rows: dict) -> str:
     columns = list(next(v for v in rows.values() if isinstance(v, dict)))
     robot = f"{rows['robot_of']}'s robot" if "robot_of" in rows else "the robot it was trained on"
@@ -582,55 +501,76 @@ def format_robustness(rows: dict) -> str:
     return "\n".join(lines)
 
 
-TWIN_RATIO = 0.6       # README's style target: at most this share of the data-free twin's distance
+# what the exported policy reads and writes (env_aow.py's module docstring has the table)
+OBS_COLUMNS = [((0, 3), "base linear velocity, base frame (m/s)"), ((3, 6), "base angular velocity, base frame (rad/s)"),
+               ((6, 9), "gravity direction, base frame"), ((9, 12), "command vx, vy (m/s), yaw rate (rad/s)"),
+               ((12, 24), "leg joint positions minus the default pose (rad), joint order without wheels"),
+               ((24, 40), "16 joint velocities (rad/s), joint order"), ((40, 56), "the last actions"),
+               ((56, 60), "one-hot style selector: walk, duck, stand, sit"),
+               ((60, 63), "duck only, else 0: goal, table front, table back minus base x (world, m)")]
 
 
-def style_against_twin(student_path: Path, twin_path: Path) -> dict:
-    """Per style scored in both eval.json files: the student's nearest-clip distance as a share
-    of its data-free twin's (with the 95 % interval over both policies' robots where both carry
-    nn_by_robot), both AUCs, and whether README's target holds (share <= TWIN_RATIO, AUC lower)."""
-    tables = []
-    for path in (student_path, twin_path):
-        table = read_eval(Path(path))                                  # {} for a missing file
-        if not isinstance(table.get("style"), dict):
-            raise EvalError(f"{path}: not an eval.json with a style table (evaluate.py eval writes one)")
-        tables.append(table["style"])
-    rows = {}
-    for name in (n for n in tables[0] if n in tables[1]):
-        s, t = tables[0][name], tables[1][name]
-        row = {"distance": s["nn_distance"], "twin_distance": t["nn_distance"],
-               "share": s["nn_distance"] / t["nn_distance"], "auc": s["auc"], "twin_auc": t["auc"]}
-        if "nn_by_robot" in s and "nn_by_robot" in t:
-            row["share_ci"] = list(nn_interval(s["nn_by_robot"], t["nn_by_robot"]))
-        row["met"] = bool(row["share"] <= TWIN_RATIO and row["auc"] < row["twin_auc"])
-        rows[name] = row
-    if not rows:
-        raise EvalError(f"{student_path} and {twin_path} score no style in common")
-    return rows
+def contract(config: dict) -> dict:
+    """What the exported policy reads and writes, with the run's own gains and scales."""
+    env = {**vars(env_aow.EnvConfig()), **config["env"]}
+    legs = [name for i, name in enumerate(md.JOINT_NAMES) if env_aow.IS_LEG[i]]
+    return {
+        "input": "float32 (n, 63) raw observations; column i is the physical value times scale[i]",
+        "observation": [{"columns": list(cols), "meaning": what,
+                         "scale": env_aow.OBS_SCALES[cols[0]:cols[1]].tolist()} for cols, what in OBS_COLUMNS],
+        "output": "float32 (n, 16) mean actions in joint order; clip to +-clip_actions",
+        "action": {"legs": "position target q0 + action_scale * a (rad) for a PD torque loop at the physics rate",
+                   "wheels": "velocity target wheel_vel_scale * a (rad/s)",
+                   "action_scale": env["action_scale"], "wheel_vel_scale": env["wheel_vel_scale"],
+                   "clip_actions": env["clip_actions"]},
+        "joint_order": list(md.JOINT_NAMES), "leg_joints": legs, "default_pose_rad": env_aow.Q0.tolist(),
+        "pd": {"kp": env["kp"], "kd": env["kd"], "leg_torque_limit_Nm": env["leg_torque_limit"],
+               "wheel_torque_limit_Nm": env["wheel_torque_limit"]},
+        # the drive and limits it was trained on: the policy expects that robot (robot_of)
+        "robot": robot_settings(config),
+        "rate_hz": round(1 / (env_aow.World.PHYS_DT * env_aow.World.DECIMATION)),
+        "physics_hz": round(1 / env_aow.World.PHYS_DT)}
 
 
-def format_twin(rows: dict) -> str:
-    lines = [f"style: distance / twin's = share (95 % over robots); AUC / twin's; target share <= {TWIN_RATIO}, AUC lower"]
-    for name, r in rows.items():
-        ci = " ({:.2f}-{:.2f})".format(*r["share_ci"]) if "share_ci" in r else ""
-        lines.append(f"  {name:5s} {r['distance']:.3f} / {r['twin_distance']:.3f} = {r['share']:.2f}{ci}; "
-                     f"AUC {r['auc']:.3f} / {r['twin_auc']:.3f}; {'met' if r['met'] else 'missed'}")
-    return "\n".join(lines)
+def export_policy(checkpoint: Path, out_dir: Path, onnx: bool = False) -> Path:
+    """policy.pt (TorchScript: raw obs -> mean action, normaliser inside, no autograd),
+    with onnx policy.onnx of the same, and policy.json (the run's settings, its iteration,
+    its contract) of a checkpoint, into out_dir."""
+    state = ppo.load_run(checkpoint)
+    if onnx:
+        onnx_package()                                   # before anything is written
+    out_dir.mkdir(parents=True, exist_ok=True)
+    agent = ppo.agent_from(state, env_aow.NUM_OBS, env_aow.NUM_ACTIONS)
+    ppo.export_actor(agent, str(out_dir / "policy.pt"))
+    if onnx:
+        export_onnx(out_dir / "policy.pt", out_dir / "policy.onnx")
+    std = agent.actor_critic.log_std.detach().exp().tolist()     # the noise training sampled with
+    (out_dir / "policy.json").write_text(json.dumps({"iteration": state["iteration"], **contract(state["config"]),
+                                                     "action_std": std, "config": state["config"]}, indent=2))
+    return out_dir / "policy.pt"
 
 
-def format_eval(table: dict) -> str:
-    lines = [f"evaluation of {table['checkpoint']} (iteration {table['iteration']}, "
-             f"{table['robots']} robots per skill, fixed seed"
-             + (f", action noise std {table['action_noise']:g}" if "action_noise" in table else "")
-             + (f" on the {table['action_noise_on']}" if "action_noise_on" in table else "") + ")"]
-    lines += [f"  {skill:22s} " + ", ".join(f"{k} {v:.3f}" for k, v in values.items())
-              for skill, values in table.items() if isinstance(values, dict) and skill != "style"]
-    for name, v in table.get("style", {}).items():     # 0.5: moves like its data
-        gaps = ", ".join(f"{col} {gap}" for col, gap in v.get("largest_gaps", []))
-        ci = " ({:.3f}-{:.3f})".format(*v["nn_ci"]) if "nn_ci" in v else ""
-        lines.append(f"  {'style ' + name:22s} auc {v['auc']:.3f}, nn_distance {v['nn_distance']:.3f}{ci}, "
-                     f"{v['transitions']} transitions; largest gaps: {gaps}")
-    return "\n".join(lines)
+def onnx_package():
+    try:
+        import onnx
+    except ImportError:
+        raise EvalError("export needs the onnx package: pip install -r requirements.txt") from None
+    return onnx
+
+
+def export_onnx(torchscript: Path, out: Path) -> Path:
+    """The TorchScript actor as ONNX (opset 17, any batch size: input "obs", output "actions");
+    needs the onnx package (requirements.txt)."""
+    import warnings
+    onnx = onnx_package()
+    module = torch.jit.load(str(torchscript))
+    with warnings.catch_warnings():                     # the TorchScript-based exporter is deprecated
+        warnings.simplefilter("ignore")
+        torch.onnx.export(module, (torch.zeros(1, env_aow.NUM_OBS),), str(out), dynamo=False, opset_version=17,
+                          input_names=["obs"], output_names=["actions"],
+                          dynamic_axes={"obs": {0: "n"}, "actions": {0: "n"}})
+    onnx.checker.check_model(onnx.load(str(out)))
+    return out
 
 
 # ========== play: a scripted tour of the skills as a GIF, learning-curve plots, TorchScript
@@ -671,41 +611,6 @@ def plot_curves(run_dir: Path) -> Path:
             ax.set_title("not logged by this run", fontsize=7)
     fig.tight_layout()
     out = run_dir / "curves.png"
-    fig.savefig(out, dpi=80)
-    plt.close(fig)
-    return out
-
-
-DISC_CURVES = ("d_data", "d_policy", "accuracy", "noise")   # a row of compare_disc's figure per style
-
-
-def compare_disc(run_dirs: list, out: Path, window: int = 20) -> Path:
-    """disc/<style>/<curve> of several runs overlaid (a mean over `window` iterations), one
-    row per style with data, one column per curve: fixed against adaptive balance at a glance."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    runs = {run_dir.name: read_metrics(run_dir) for run_dir in run_dirs}
-    noises = {d.name: json.loads((d / "config.json").read_text())["disc"]["input_noise"]
-              if (d / "config.json").is_file() else None for d in run_dirs}
-    styles = [s for s in env_aow.AowEnv.STYLE_NAMES if any(len(curve_points(rows, f"disc/{s}/d_data"))
-                                                           for rows in runs.values())]
-    fig, axes = plt.subplots(len(styles), len(DISC_CURVES), figsize=(4 * len(DISC_CURVES), 2.6 * len(styles)),
-                             squeeze=False)
-    for row, style in zip(axes, styles):
-        for ax, curve in zip(row, DISC_CURVES):
-            for k, (name, rows) in enumerate(runs.items()):
-                pts = curve_points(rows, f"disc/{style}/{curve}")
-                if len(pts) >= window:
-                    smooth = np.convolve(pts[:, 1], np.ones(window) / window, mode="valid")
-                    ax.plot(pts[window - 1:, 0], smooth, color=f"C{k}", label=name)
-                elif curve == "noise" and noises[name] is not None:       # a fixed schedule logs none
-                    ax.axhline(noises[name], color=f"C{k}", label=name)
-            ax.set_title(f"disc/{style}/{curve}", fontsize=9)
-            ax.set_xlabel("iteration")
-    axes[0, 0].legend(fontsize=7)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=80)
     plt.close(fig)
     return out
@@ -840,78 +745,6 @@ def view(path: Path, seconds: float = None) -> str:
     return f"viewer closed after {steps * env.dt:.1f} s"
 
 
-# what the exported policy reads and writes (env_aow.py's module docstring has the table)
-OBS_COLUMNS = [((0, 3), "base linear velocity, base frame (m/s)"), ((3, 6), "base angular velocity, base frame (rad/s)"),
-               ((6, 9), "gravity direction, base frame"), ((9, 12), "command vx, vy (m/s), yaw rate (rad/s)"),
-               ((12, 24), "leg joint positions minus the default pose (rad), joint order without wheels"),
-               ((24, 40), "16 joint velocities (rad/s), joint order"), ((40, 56), "the last actions"),
-               ((56, 60), "one-hot style selector: walk, duck, stand, sit"),
-               ((60, 63), "duck only, else 0: goal, table front, table back minus base x (world, m)")]
-
-
-def contract(config: dict) -> dict:
-    """What the exported policy reads and writes, with the run's own gains and scales."""
-    env = {**vars(env_aow.EnvConfig()), **config["env"]}
-    legs = [name for i, name in enumerate(md.JOINT_NAMES) if env_aow.IS_LEG[i]]
-    return {
-        "input": "float32 (n, 63) raw observations; column i is the physical value times scale[i]",
-        "observation": [{"columns": list(cols), "meaning": what,
-                         "scale": env_aow.OBS_SCALES[cols[0]:cols[1]].tolist()} for cols, what in OBS_COLUMNS],
-        "output": "float32 (n, 16) mean actions in joint order; clip to +-clip_actions",
-        "action": {"legs": "position target q0 + action_scale * a (rad) for a PD torque loop at the physics rate",
-                   "wheels": "velocity target wheel_vel_scale * a (rad/s)",
-                   "action_scale": env["action_scale"], "wheel_vel_scale": env["wheel_vel_scale"],
-                   "clip_actions": env["clip_actions"]},
-        "joint_order": list(md.JOINT_NAMES), "leg_joints": legs, "default_pose_rad": env_aow.Q0.tolist(),
-        "pd": {"kp": env["kp"], "kd": env["kd"], "leg_torque_limit_Nm": env["leg_torque_limit"],
-               "wheel_torque_limit_Nm": env["wheel_torque_limit"]},
-        # the drive and limits it was trained on: the policy expects that robot (robot_of)
-        "robot": robot_settings(config),
-        "rate_hz": round(1 / (env_aow.World.PHYS_DT * env_aow.World.DECIMATION)),
-        "physics_hz": round(1 / env_aow.World.PHYS_DT)}
-
-
-def export_policy(checkpoint: Path, out_dir: Path, onnx: bool = False) -> Path:
-    """policy.pt (TorchScript: raw obs -> mean action, normaliser inside, no autograd),
-    with onnx policy.onnx of the same, and policy.json (the run's settings, its iteration,
-    its contract) of a checkpoint, into out_dir."""
-    state, config = load_run(checkpoint)
-    if onnx:
-        onnx_package()                                   # before anything is written
-    out_dir.mkdir(parents=True, exist_ok=True)
-    agent = agent_from(state, config)
-    export_actor(agent, str(out_dir / "policy.pt"))
-    if onnx:
-        export_onnx(out_dir / "policy.pt", out_dir / "policy.onnx")
-    std = agent.actor_critic.log_std.detach().exp().tolist()     # the noise training sampled with
-    (out_dir / "policy.json").write_text(json.dumps({"iteration": state["iteration"], **contract(config),
-                                                     "action_std": std, "config": config}, indent=2))
-    return out_dir / "policy.pt"
-
-
-def onnx_package():
-    try:
-        import onnx
-    except ImportError:
-        raise EvalError("export needs the onnx package: pip install -r requirements.txt") from None
-    return onnx
-
-
-def export_onnx(torchscript: Path, out: Path) -> Path:
-    """The TorchScript actor as ONNX (opset 17, any batch size: input "obs", output "actions");
-    needs the onnx package (requirements.txt)."""
-    import warnings
-    onnx = onnx_package()
-    module = torch.jit.load(str(torchscript))
-    with warnings.catch_warnings():                     # the TorchScript-based exporter is deprecated
-        warnings.simplefilter("ignore")
-        torch.onnx.export(module, (torch.zeros(1, env_aow.NUM_OBS),), str(out), dynamo=False, opset_version=17,
-                          input_names=["obs"], output_names=["actions"],
-                          dynamic_axes={"obs": {0: "n"}, "actions": {0: "n"}})
-    onnx.checker.check_model(onnx.load(str(out)))
-    return out
-
-
 SHIPPED = ROOT / "policies" / "paper" / "policy.pt"
 
 
@@ -925,25 +758,12 @@ def policy_of(run_dir: Path, checkpoint) -> Path:
     return run_dir / "checkpoint.pt"
 
 
-def parse_command(text: str) -> tuple:
-    """"VX,YAW" -> (vx, yaw) floats; EvalError naming the text otherwise."""
-    try:
-        vx, yaw = (float(v) for v in text.split(","))
-    except ValueError:
-        raise EvalError(f"--cmd {text!r}: expected VX,YAW in m/s and rad/s, e.g. 0.8,0.4") from None
-    return vx, yaw
-
-
 def build_parser() -> argparse.ArgumentParser:
-    """The command line: one subcommand per job, each policy command with --run-name/--checkpoint."""
+    """The command line: one subcommand per job, each with --run-name/--checkpoint."""
     parser = argparse.ArgumentParser(prog="evaluate.py", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     e = sub.add_parser("eval", help="fixed-seed episodes of every skill -> table, eval.json")
     e.add_argument("--robots", type=int, default=32, help="robots per skill")
-    e.add_argument("--action-noise", type=float, default=0.0, help="std of Gaussian noise on every action "
-                   "(0: the mean action; the run's policy/std in metrics.csv: the policy as trained)")
-    e.add_argument("--noise-on", default="all", choices=tuple(NOISE_JOINTS), help="--action-noise on these "
-                   "joints only (the others at the mean action)")
     r = sub.add_parser("robustness", help="every skill under pushes, timed pushes (both ways), the drive "
                        "model, friction and payload changes, the walk on terrain levels -> eval.json's "
                        "robustness table")
@@ -951,11 +771,6 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--robot-of", default=None, type=Path, metavar="FILE", help="on the leg drives and "
                    "joint-velocity limits of this run (its config.json, or a policy.json) instead of the "
                    "policy's own")
-    w = sub.add_parser("walk", help="the walk under fixed commands: speed, yaw rate, hip ab/adduction and "
-                       "wheel speeds per command (how it turns)")
-    w.add_argument("--robots", type=int, default=4, help="robots per command")
-    w.add_argument("--cmd", action="append", default=None, metavar="VX,YAW",
-                   help="a command in m/s and rad/s, repeatable (default: 0.8,0 0.8,0.8 0.8,-0.8 0,0.8)")
     p = sub.add_parser("play", help="scripted selector changes -> play.gif, curves.png, policy.pt")
     p.add_argument("--gui", action="store_true", help="drive one robot live in PyBullet's window instead "
                    "(keys 1-4: walk, duck, stand up, sit down; arrows: the command)")
@@ -963,14 +778,7 @@ def build_parser() -> argparse.ArgumentParser:
     x = sub.add_parser("export", help="policy.pt (TorchScript), policy.onnx and policy.json (the contract) "
                        "of a checkpoint, for deployment")
     x.add_argument("--out", required=True, help="folder to write into (created)")
-    c = sub.add_parser("compare", help="the discriminators' curves (disc/*) of several runs overlaid -> a png")
-    c.add_argument("run_dirs", nargs="+", type=Path, help="run folders holding metrics.csv")
-    c.add_argument("--out", type=Path, required=True, help="the png to write")
-    t = sub.add_parser("twin", help="a policy's style scores against its data-free twin's: the distance "
-                       "share with its interval, the AUCs, the style target")
-    t.add_argument("eval_json", type=Path, help="the policy's eval.json")
-    t.add_argument("twin_json", type=Path, help="the eval.json of the same seed trained without that style's data")
-    for command in (e, r, w, p, x):
+    for command in (e, r, p, x):
         command.add_argument("--run-name", default="paper")
         command.add_argument("--checkpoint", default=None, help="a checkpoint.pt or a shipped policy.pt "
                              "(default: runs/<run-name>/checkpoint.pt; for paper without one, "
@@ -981,21 +789,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run_command(args) -> str:
     """Does what args asks. -> what to print"""
-    if args.command == "compare":
-        return f"wrote {compare_disc(args.run_dirs, args.out)}"
-    if args.command == "twin":
-        return format_twin(style_against_twin(args.eval_json, args.twin_json))
     run_dir = Path(args.runs_dir) / args.run_name
     path = policy_of(run_dir, args.checkpoint)
     out = None if path.name == "checkpoint.pt" else run_dir       # eval.json beside a shipped policy
     if args.command == "eval":
-        return format_eval(evaluate(path, episodes=args.robots, out_dir=out, action_noise=args.action_noise,
-                                    noise_on=args.noise_on))
+        return format_eval(evaluate(path, episodes=args.robots, out_dir=out))
     if args.command == "robustness":
         return format_robustness(robustness(path, episodes=args.robots, out_dir=out, robot=args.robot_of))
-    if args.command == "walk":
-        commands = [parse_command(c) for c in args.cmd or ("0.8,0", "0.8,0.8", "0.8,-0.8", "0,0.8")]
-        return format_gait(walk_gait(path, commands, robots=args.robots), args.robots)
     if args.command == "export":
         if path.name != "checkpoint.pt":
             raise EvalError(f"export: {path} is not a checkpoint.pt (a shipped policy is exported already)")
@@ -1011,7 +811,7 @@ def main(argv=None) -> int:
     try:
         print(run_command(args))
         return 0
-    except EvalError as err:
+    except (EvalError, CheckpointError) as err:
         print(f"evaluate: {err}", file=sys.stderr)
         return 2
 

@@ -25,7 +25,8 @@ Shell: python data/generate.py [all|walk|duck|standup|strips|score|ship [--teach
 Left out: an MPC (the duck's tracking law is a fixed-gain controller), uneven ground (the
 env's ground is a plane).
 Imports: numpy, pybullet, matplotlib (PNG writing), the standard library and the project's
-motion_data, env_aow (which brings torch) and evaluate (the teachers' policies).
+motion_data, env_aow (which brings torch), ppo (the teachers' policies) and, lazily, evaluate
+(the teachers' env settings, export and score).
 
 Dimensions: F frames, C = 57 frame columns, J = 16 joints, L = 12 leg joints, n robots,
 K optimisation knots, M dense time samples of the optimisation.
@@ -48,6 +49,7 @@ sys.path.insert(0, str(ROOT))
 import motion_data as md  # noqa: E402  (the project root is on the path only from here on)
 import env_aow  # noqa: E402
 from env_aow import Q0, WHEEL_RADIUS, duck_table, rot_matrix  # noqa: E402  (q0, r: the env's own)
+from ppo import CheckpointError, load_policy  # noqa: E402  (the teachers' policies)
 
 DATA, STRIPS, URDF = ROOT / "data", ROOT / "data" / "strips", ROOT / "robot" / "aow.urdf"
 TEACHERS = DATA / "policies"                 # walk_teacher/, standup_teacher/: policy.pt, policy.json
@@ -286,8 +288,7 @@ class RecordError(RuntimeError):
 def load_teacher(name: str):
     """(act: raw obs -> mean action, the teacher run's settings) of data/policies/<name>/;
     every teacher is recorded by its mean action, deterministically."""
-    import evaluate
-    act, config, _ = evaluate.load_policy(teacher_policy(name))
+    act, config, _ = load_policy(teacher_policy(name), env_aow.NUM_OBS, env_aow.NUM_ACTIONS)
     return act, config
 
 
@@ -723,7 +724,7 @@ def main(argv=None) -> int:
             make_strips()
         if args.what in ("all", "score"):
             score_teachers(names=args.teacher or TEACHER_NAMES)
-    except RecordError as err:
+    except (RecordError, CheckpointError) as err:
         print(f"generate: {err}", file=sys.stderr)
         return 2
     print(f"done in {time.perf_counter() - t0:.1f} s")

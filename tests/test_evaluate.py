@@ -16,7 +16,9 @@ import evaluate
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_standup_metrics_on_hand_made_records():
+# ---- hand-made records of run_episodes: (state key -> (T, N) arrays, alive (T, N), fell (N,), dt)
+def standup_records():
+    """3 robots, 10 steps of 0.1 s: stand-up success 1/3, stand rate 2/3, sit-down 1/2."""
     T, N, dt = 10, 3, 0.1
     f = lambda v=0.0: np.full((T, N), v)                                   # noqa: E731
     s = {"phase": f(0).astype(int), "standing": f(0).astype(bool), "front_contact": f(1).astype(bool),
@@ -33,8 +35,35 @@ def test_standup_metrics_on_hand_made_records():
     alive[5:, 1] = False
     s["standing"][3, 2], s["phase"][3:, 2], s["front_contact"][3, 2] = True, 1, False
     alive[6:, 2] = False
-    fell = np.array([False, True, True])
-    stand, sit = evaluate.standup_metrics(s, alive, fell, dt)
+    return s, alive, np.array([False, True, True]), dt
+
+
+def walk_records(errors=(0.1, 0.3)):
+    """2 robots, 2 s of 0.02 s steps: robot r's velocity error errors[r] after the first second
+    (9 m/s before it, which the table skips); robot 0 forwards, robot 1 backwards and falls."""
+    T, N, dt = 100, 2, 0.02
+    s = {"lin_vel_error": np.zeros((T, N)), "ang_vel_error": np.full((T, N), 0.3),
+         "command": np.zeros((T, N, 3)), "base_height": np.full((T, N), 0.6)}
+    s["lin_vel_error"][:50] = 9.0                     # ignored: inside the first second
+    s["lin_vel_error"][50:] = errors
+    s["command"][:, 0, 0], s["command"][:, 1, 0] = 0.5, -0.5
+    return s, np.ones((T, N), bool), np.array([False, True]), dt
+
+
+def duck_records():
+    """3 robots, 4 steps: all pass the goal at the end; robot 1 touched the table, robot 2
+    fell, robot 0 crouched to 0.3 m: success 1/3."""
+    T, N = 4, 3
+    s = {"table_contact": np.zeros((T, N), bool), "goal_dx": np.full((T, N), 1.0),
+         "base_height": np.full((T, N), 0.5)}
+    s["goal_dx"][3, :] = -0.1
+    s["table_contact"][1, 1] = True
+    s["base_height"][2, 0] = 0.3
+    return s, np.ones((T, N), bool), np.array([False, False, True]), 0.02
+
+
+def test_standup_metrics_on_hand_made_records():
+    stand, sit = evaluate.standup_metrics(*standup_records())
     assert stand["stand_rate"] == pytest.approx(2 / 3)          # robots 0 and 2 stood
     assert stand["success_rate"] == pytest.approx(1 / 3)        # robot 2 fell before "sit"
     assert stand["stand_duration_s"] == pytest.approx((4 + 0 + 1) / 3 * 0.1)
@@ -46,14 +75,7 @@ def test_standup_metrics_on_hand_made_records():
 
 
 def test_walk_metrics_skip_the_first_second_and_split_by_direction():
-    T, N, dt = 100, 2, 0.02                           # 2 s; the first 50 steps start from rest
-    s = {"lin_vel_error": np.zeros((T, N)), "ang_vel_error": np.full((T, N), 0.3),
-         "command": np.zeros((T, N, 3)), "base_height": np.full((T, N), 0.6)}
-    s["lin_vel_error"][:50] = 9.0                     # ignored: inside the first second
-    s["lin_vel_error"][50:, 0], s["lin_vel_error"][50:, 1] = 0.1, 0.3
-    s["command"][:, 0, 0], s["command"][:, 1, 0] = 0.5, -0.5     # robot 1 backwards
-    alive, fell = np.ones((T, N), bool), np.array([False, True])
-    m = evaluate.walk_metrics(s, alive, fell, dt)
+    m = evaluate.walk_metrics(*walk_records())
     assert m["lin_vel_error_m_s"] == pytest.approx((0.1 + 0.3) / 2)
     assert m["lin_vel_error_forward_m_s"] == pytest.approx(0.1)
     assert m["lin_vel_error_backward_m_s"] == pytest.approx(0.3)
@@ -79,13 +101,7 @@ def test_walk_metrics_split_the_yaw_error_and_falls_by_turning():
 
 
 def test_duck_success_needs_the_goal_without_touch_or_fall():
-    T, N = 4, 3
-    s = {"table_contact": np.zeros((T, N), bool), "goal_dx": np.full((T, N), 1.0),
-         "base_height": np.full((T, N), 0.5)}
-    s["goal_dx"][3, :] = -0.1                         # all three pass the goal at the end
-    s["table_contact"][1, 1] = True                   # robot 1 touched the table
-    s["base_height"][2, 0] = 0.3                      # robot 0 crouched to 0.3 m
-    m = evaluate.duck_metrics(s, np.ones((T, N), bool), np.array([False, False, True]), 0.02)
+    m = evaluate.duck_metrics(*duck_records())
     assert m["success_rate"] == pytest.approx(1 / 3)  # robot 2 fell
     assert m["touched_table"] == pytest.approx(1 / 3)
     assert m["lowest_base_m"] == pytest.approx((0.3 + 0.5 + 0.5) / 3)
@@ -113,22 +129,6 @@ def test_paper_without_a_checkpoint_falls_back_to_the_shipped_policy(tmp_path, m
     assert evaluate.policy_of(tmp_path / "runs" / "mine", None) == tmp_path / "runs" / "mine" / "checkpoint.pt"
 
 
-def test_walk_gait_reports_each_command_of_the_shipped_policy_and_refuses_a_bad_one(capsys):
-    shipped = ROOT / "policies" / "paper" / "policy.pt"
-    rows = evaluate.walk_gait(shipped, [(0.8, 0.0)], robots=1)
-    row = rows[(0.8, 0.0)]
-    assert set(row) == {"fell", *evaluate.GAIT_COLUMNS} and row["fell"] in (0, 1)
-    assert row["base vx"] > 0.3                        # the shipped policy drives forward on +0.8
-    assert abs(row["base wz"]) < 0.3                   # ... and does not spin on a 0 yaw command
-    # a rolling wheel turns at several rad/s; a standing one at about 0
-    assert all(row[f"{leg}_WHEEL qd"] > 2.0 for leg in ("LF", "RF", "LH", "RH"))
-    text = evaluate.format_gait(rows, 1)
-    assert "+0.8  +0.0" in text and "LF_HAA q" in text and "after the first 2 s" in text
-    assert "after the first 0.5 s" in evaluate.format_gait(rows, 1, settle_s=0.5)
-    assert evaluate.main(["walk", "--checkpoint", str(shipped), "--cmd", "fast"]) == 2
-    assert "--cmd 'fast': expected VX,YAW" in capsys.readouterr().err
-
-
 @pytest.mark.parametrize("preset", ["paper", "paper_calm"])
 def test_the_shipped_policy_is_the_preset_of_this_code(preset):
     """policies/<preset> was trained with today's settings of that preset (`paper`: `make
@@ -148,25 +148,6 @@ def test_the_shipped_policy_is_the_preset_of_this_code(preset):
     assert not differ, f"the {preset} preset changed in {differ}: retrain and ship policies/{preset} again"
     actor = torch.jit.load(str(ROOT / "policies" / preset / "policy.pt"))
     assert actor(torch.zeros(3, 63)).shape == (3, 16) and about["iteration"] == today.iterations
-
-
-def test_action_noise_is_seeded_gaussian_around_the_mean_action():
-    import torch
-    mean = lambda obs: torch.full((obs.shape[0], 16), 0.3)           # noqa: E731  a fixed "policy"
-    assert evaluate.with_noise(mean, 0.0, seed=1) is mean             # std 0: the policy itself
-    obs = torch.zeros(4000, 63)
-    a = evaluate.with_noise(mean, 0.5, seed=1)(obs)                   # 64,000 draws
-    # mean 0.3 +- 3 x 0.5 / sqrt(64,000) = 0.006; std 0.5 within 1 %
-    assert abs(a.mean().item() - 0.3) < 0.006 and abs(a.std().item() - 0.5) < 0.005
-    assert torch.equal(a, evaluate.with_noise(mean, 0.5, seed=1)(obs))       # the same seed repeats
-    assert not torch.equal(a, evaluate.with_noise(mean, 0.5, seed=2)(obs))
-    with pytest.raises(evaluate.EvalError, match="--action-noise -1"):
-        evaluate.evaluate(ROOT / "no_such" / "checkpoint.pt", action_noise=-1)
-    with pytest.raises(evaluate.EvalError, match="--noise-on arms"):
-        evaluate.evaluate(ROOT / "no_such" / "checkpoint.pt", action_noise=0.5, noise_on="arms")
-    # --noise-on legs: the four wheel columns (3, 7, 11, 15) stay at the mean action exactly
-    a = evaluate.with_noise(mean, evaluate.noise_std(0.5, "legs"), seed=1)(obs)
-    assert torch.all(a[:, [3, 7, 11, 15]] == 0.3) and abs(a[:, [0, 1, 2, 4]].std().item() - 0.5) < 0.01
 
 
 def test_auc_by_hand():
@@ -199,11 +180,7 @@ def test_nn_interval_by_hand():
     assert evaluate.nn_interval([[r, 0.8, 10] for r in range(5)]) == pytest.approx((0.8, 0.8))
     # robot A at 1.0 over 3 transitions, B at 3.0 over 1; a draw of two robots is AA (p 1/4):
     # 1.0, AB (1/2): (3 * 1 + 3) / 4 = 1.5, BB (1/4): 3.0 -> the 2.5 / 97.5 percentiles 1 and 3
-    draws = evaluate.nn_resampled([[0, 1.0, 3], [1, 3.0, 1]], np.random.default_rng(0), 400)
-    assert set(np.round(draws, 9)) == {1.0, 1.5, 3.0} and abs((draws == 1.5).mean() - 0.5) < 0.1
     assert evaluate.nn_interval([[0, 1.0, 3], [1, 3.0, 1]]) == pytest.approx((1.0, 3.0))
-    # the ratio of a policy at 0.6 everywhere to one at 1.2 everywhere: 0.5
-    assert evaluate.nn_interval([[r, 0.6, 4] for r in range(3)], [[r, 1.2, 7] for r in range(6)]) == pytest.approx((0.5, 0.5))
 
 
 def test_nn_interval_is_as_wide_as_the_normal_theory_says():
@@ -235,26 +212,6 @@ def test_style_score_per_robot_adds_up_to_the_distance():
     assert x.shape == (2, 2 * P) and who.tolist() == [1, 0]          # (t0, robot 1), (t2, robot 0)
 
 
-def test_twin_share_and_target_by_hand(tmp_path, capsys):
-    import json
-    def table(walk, duck, auc):          # every robot at the given distance, 10 transitions each
-        return {"style": {"walk": {"nn_distance": walk, "auc": auc, "nn_by_robot": [[r, walk, 10] for r in range(4)]},
-                          "duck": {"nn_distance": duck, "auc": 1.0}}}
-    student, twin, stale = tmp_path / "s.json", tmp_path / "t.json", tmp_path / "old.json"
-    student.write_text(json.dumps(table(0.5, 1.2, 0.9)))
-    twin.write_text(json.dumps(table(1.0, 1.0, 1.0)))
-    stale.write_text(json.dumps({"walk": {}}))                           # an eval.json of before the style rows
-    rows = evaluate.style_against_twin(student, twin)
-    # walk: 0.5 / 1.0 = 0.5 <= 0.6 and AUC 0.9 < 1.0: met, the interval a point (every robot alike)
-    assert rows["walk"]["share"] == 0.5 and rows["walk"]["share_ci"] == pytest.approx([0.5, 0.5]) and rows["walk"]["met"]
-    # duck: 1.2 / 1.0 = 1.2, AUC 1.0 not below 1.0: missed; no per-robot rows, no interval
-    assert rows["duck"]["share"] == pytest.approx(1.2) and not rows["duck"]["met"] and "share_ci" not in rows["duck"]
-    assert evaluate.main(["twin", str(student), str(twin)]) == 0 and "0.50 (0.50-0.50)" in capsys.readouterr().out
-    for bad in (tmp_path / "missing.json", stale):
-        assert evaluate.main(["twin", str(bad), str(twin)]) == 2
-        assert f"{bad}: not an eval.json with a style table" in capsys.readouterr().err
-
-
 def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     import json
     config = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())["config"]
@@ -284,20 +241,49 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
                                                  "terrain_start_level": k} for k in (0, 3, 6, 9)}}
 
 
-def test_robustness_table_joins_the_skills_table_of_the_same_policy(tmp_path, monkeypatch):
-    import json
-    policy = ROOT / "policies" / "paper" / "policy.pt"
-    monkeypatch.setattr(evaluate, "ROBUSTNESS", {"nominal": {}, "payload_+5kg": evaluate.ROBUSTNESS["payload_+5kg"]})
+def canned_policy(monkeypatch, task_weights=(1.0, 1.0, 1.0), iteration=1400):
+    """evaluate's policy and episodes replaced by hand-made ones: each task's records above,
+    the walk's error 0.1 m/s higher per kg of payload. -> the (task, overrides, env) of each
+    episode batch the code asked for"""
+    seen = []
+
+    def episodes(act, config, task, episodes, seed, **overrides):
+        seen.append((task, overrides, config["env"]))
+        if task == "walk":
+            extra = 0.1 * overrides.get("payload_kg", 0.0)
+            return walk_records((0.1 + extra, 0.3 + extra))
+        return duck_records() if task == "duck" else standup_records()
+    config = {"preset": "mine", "task_weights": list(task_weights), "env": {}}
+    monkeypatch.setattr(evaluate, "load_policy", lambda path: (None, config, iteration))
+    monkeypatch.setattr(evaluate, "skill_episodes", episodes)
+    return seen
+
+
+def test_robustness_rows_of_hand_made_records_join_the_skills_table_of_the_same_policy(tmp_path, monkeypatch):
+    seen = canned_policy(monkeypatch)
+    R = evaluate.ROBUSTNESS
+    monkeypatch.setattr(evaluate, "ROBUSTNESS", {k: R[k] for k in ("nominal", "payload_+5kg", "timed_pushes",
+                                                                   "terrain_level_3")})
+    policy = tmp_path / "policy.pt"
     (tmp_path / "eval.json").write_text(json.dumps({"checkpoint": str(policy), "iteration": 1400,
                                                     "walk": {"fall_rate": 0.5}}))
-    rows = evaluate.robustness(policy, episodes=1, out_dir=tmp_path)
+    rows = evaluate.robustness(policy, episodes=2, out_dir=tmp_path)
+    # walk: (0.1 + 0.3) / 2 = 0.2 m/s, 1 of 2 fell; duck 1/3; stand-up 1/3, sit-down 1/2
+    every = {"walk_error_m_s": 0.2, "walk_falls": 0.5, "duck": 1 / 3, "standup": 1 / 3, "sitdown": 0.5}
+    assert rows == {"robots": 2, "nominal": pytest.approx(every),
+                    # +5 kg: 0.1 x 5 = 0.5 m/s more on each robot, (0.6 + 0.8) / 2 = 0.7
+                    "payload_+5kg": pytest.approx({**every, "walk_error_m_s": 0.7}),
+                    # the timed push kicks the stand-up alone, terrain holds the walk alone
+                    "timed_pushes": pytest.approx({"standup": 1 / 3, "sitdown": 0.5}),
+                    "terrain_level_3": pytest.approx({"walk_error_m_s": 0.2, "walk_falls": 0.5})}
+    # as the skills table's rows: duck and stand-up without walking first, the sit command at 5 s
+    pushed = [(task, o) for task, o, _ in seen if o.get("timed_pushes")]
+    assert pushed == [("standup", {"walk_prefix_s": (0.0, 0.0), "sit_time_s": (5.0, 5.0), **R["timed_pushes"]})]
     table = json.loads((tmp_path / "eval.json").read_text())
     assert table["walk"] == {"fall_rate": 0.5} and table["robustness"] == json.loads(json.dumps(rows))
-    assert list(rows) == ["robots", "nominal", "payload_+5kg"] and rows["robots"] == 1
-    for row in (rows["nominal"], rows["payload_+5kg"]):
-        assert set(row) == {"walk_error_m_s", "walk_falls", "duck", "standup", "sitdown"}
-        assert all(0.0 <= row[k] <= 1.0 for k in ("walk_falls", "duck", "standup"))
-    assert "payload_+5kg" in evaluate.format_robustness(rows)
+    lines = {line.split()[0]: line.split()[1:] for line in evaluate.format_robustness(rows).splitlines()[2:]}
+    assert lines["payload_+5kg"] == ["0.700", "0.500", "0.333", "0.333", "0.500"]
+    assert lines["timed_pushes"] == ["-", "-", "-", "0.333", "0.500"]
     # a new skills table of the same policy keeps it; of another iteration it does not; an
     # unreadable file is replaced, with a note
     (tmp_path / "broken.json").write_text("{not json")
@@ -310,7 +296,6 @@ def test_robustness_table_joins_the_skills_table_of_the_same_policy(tmp_path, mo
 
 
 def test_robustness_on_another_runs_robot(tmp_path, monkeypatch):
-    import json
     # a run's config.json: paper's drive with Isaac Lab's curve (120 Nm), ending an episode
     # past 1.5 x 7.5 = 11.25 rad/s at a leg for 2 steps; the shipped paper_calm's policy.json:
     # ideal drives, no limit, and EnvConfig's defaults for the settings it predates (no curve)
@@ -328,22 +313,19 @@ def test_robustness_on_another_runs_robot(tmp_path, monkeypatch):
     for bad in (tmp_path / "missing.json", tmp_path / "bad.json"):
         with pytest.raises(evaluate.EvalError, match=f"--robot-of {bad}: not a run's config.json"):
             evaluate.robot_of(bad)
-    policy, seen, real = ROOT / "policies" / "paper_calm" / "policy.pt", [], evaluate.skill_episodes
-
-    def recording(act, config, task, *args, **kwargs):          # the robot each skill runs on
-        seen.append(vars(evaluate.env_config(config, num_envs=1)))
-        return real(act, config, task, *args, **kwargs)
-    monkeypatch.setattr(evaluate, "skill_episodes", recording)
+    # a policy that trained the walk and the stand-up, no duck, put on paper's robot
+    seen = canned_policy(monkeypatch, task_weights=(1.0, 0.0, 2.0))
     monkeypatch.setattr(evaluate, "ROBUSTNESS", {"nominal": {}})
+    policy = tmp_path / "policy.pt"
     (tmp_path / "eval.json").write_text(json.dumps({"checkpoint": str(policy), "iteration": 1400,
                                                     "robustness": {"robots": 3}}))
     rows = evaluate.robustness(policy, episodes=1, out_dir=tmp_path, robot=config)
-    assert len(seen) == 3 and all({k: cfg[k] for k in drive} == drive for cfg in seen)   # walk, duck, stand-up
+    assert [task for task, _, _ in seen] == ["walk", "standup"] and all(env == drive for _, _, env in seen)
+    assert rows == {"robots": 1, "robot_of": "paper", "robot_file": str(config), "nominal": pytest.approx(
+        {"walk_error_m_s": 0.2, "walk_falls": 0.5, "standup": 1 / 3, "sitdown": 0.5})}
     table = json.loads((tmp_path / "eval.json").read_text())
     assert table["robustness"] == {"robots": 3}                        # its own robot's table stays
-    assert table["robustness_on_paper"] == evaluate.json_safe(rows) and rows["robot_of"] == "paper"
-    assert rows["robot_file"] == str(config)
-    assert set(rows["nominal"]) == {"walk_error_m_s", "walk_falls", "duck", "standup", "sitdown"}
+    assert table["robustness_on_paper"] == json.loads(json.dumps(rows))
     assert "on paper's robot" in evaluate.format_robustness(rows)
 
 
@@ -439,36 +421,25 @@ def test_viewer_opens_a_window_on_a_virtual_display_and_closes():
     assert proc.returncode == 0 and "viewer closed after 0.2 s" in proc.stdout, proc.stderr[-1500:]
 
 
-def fake_run(folder: Path, columns: dict, input_noise: float) -> Path:
-    """A run folder with metrics.csv (iterations 1..40, the given columns) and config.json."""
+def fake_run(folder: Path, columns: dict) -> Path:
+    """A run folder with metrics.csv: iterations 1..40, the given columns."""
     folder.mkdir(parents=True)
     keys = ["iteration", *columns]
     lines = [",".join(keys)] + [",".join([str(i)] + [f(i) for f in columns.values()]) for i in range(1, 41)]
     (folder / "metrics.csv").write_text("\n".join(lines) + "\n")
-    (folder / "config.json").write_text(json.dumps({"disc": {"input_noise": input_noise}}))
     return folder
-
-
-def test_compare_overlays_the_styles_with_data_and_names_a_missing_run(tmp_path):
-    from PIL import Image
-    # the sit D logs from iteration 21 on (empty before): curve_points keeps 20 rows
-    fixed = fake_run(tmp_path / "fixed", {"disc/walk/d_data": lambda i: "0.9", "disc/sit/d_data":
-                                          lambda i: "0.8" if i > 20 else ""}, 1.0)
-    adaptive = fake_run(tmp_path / "adaptive", {"disc/walk/d_data": lambda i: "0.7",
-                                                "disc/walk/noise": lambda i: str(1 + 0.05 * i)}, 1.0)
-    pts = evaluate.curve_points(evaluate.read_metrics(fixed), "disc/sit/d_data")
-    assert pts.shape == (20, 2) and pts[0].tolist() == [21.0, 0.8]
-    out = evaluate.compare_disc([fixed, adaptive], tmp_path / "cmp.png")
-    # two rows (walk, sit; no duck column) of four 4 x 2.6 in panels at 80 dpi: 1280 x 416 px
-    assert Image.open(out).size == (1280, 416)
-    with pytest.raises(evaluate.EvalError, match=r"^\S*nowhere/metrics.csv not found$"):
-        evaluate.compare_disc([fixed, tmp_path / "nowhere"], tmp_path / "x.png")
 
 
 def test_curves_of_a_data_free_run_draw_without_a_warning(tmp_path):
     import warnings
-    run = fake_run(tmp_path / "free", {"train/reward": lambda i: "0.05", "episode/length_s": lambda i: "10"}, 1.0)
+    # no disc/* column (a data-free run); rew/duck logged from iteration 21 on (empty before)
+    run = fake_run(tmp_path / "free", {"train/reward": lambda i: "0.05", "episode/length_s": lambda i: "10",
+                                       "rew/duck": lambda i: "0.8" if i > 20 else ""})
+    pts = evaluate.curve_points(evaluate.read_metrics(run), "rew/duck")
+    assert pts.shape == (20, 2) and pts[0].tolist() == [21.0, 0.8]          # iterations 21..40
     with warnings.catch_warnings():
         warnings.simplefilter("error")                 # matplotlib's "No artists with labels" would raise here
         out = evaluate.plot_curves(run)
     assert out == run / "curves.png" and out.stat().st_size > 0
+    with pytest.raises(evaluate.EvalError, match=r"^\S*nowhere/metrics.csv not found$"):
+        evaluate.read_metrics(tmp_path / "nowhere")
