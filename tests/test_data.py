@@ -441,23 +441,36 @@ def test_ship_leaves_the_training_end_table_behind_and_removes_the_previous_one(
     assert (run / "eval.json").is_file()              # nothing lost: it stays with its run
 
 
-@pytest.mark.slow
 def test_score_writes_the_teachers_table_against_the_clips_in_data(tmp_path, monkeypatch):
-    # the walk teacher copied alone, 2 robots: its table replaces a stale one, names the
-    # policy without a machine's path and carries a style row of the walk, near the walk clips
-    # recorded from this very teacher (0.551 measured at 2 robots; the students lie at
-    # 0.84-0.96 and their data-free twins at 1.09-1.13, at 32)
+    # the shipped walk teacher copied alone, its episodes hand-made: one robot whose transitions
+    # are the walk clips' own (so each lies at distance 0 from its nearest clip transition, where
+    # any other style's clips lie about 1 away), velocity error 0.25 m/s, no fall. Its table
+    # replaces a stale one, names the policy without a machine's path, holds the walk row of those
+    # records and a style row of the walk alone (the teacher trained the walk task alone)
     import shutil
+    import evaluate
     folder = tmp_path / "walk_teacher"
     shutil.copytree(gen.TEACHERS / "walk_teacher", folder)
     (folder / "eval.json").write_text('{"style": {"walk": "stale"}}')
     monkeypatch.setattr(gen, "TEACHERS", tmp_path)
+    clips, P = evaluate.data_transitions("walk", 0.02), md.PHI_DIM                # (M, 2 P)
+    M, asked = len(clips), []
+
+    def episodes(act, config, task, robots, seed, **overrides):
+        asked.append((task, robots))
+        s = {"phi": clips[:, None, :P], "phi_next": clips[:, None, P:], "base_height": np.full((M, 1), 0.6),
+             "style": np.full((M, 1), evaluate.env_aow.AowEnv.STYLE_NAMES.index("walk")),
+             "lin_vel_error": np.full((M, 1), 0.25), "ang_vel_error": np.full((M, 1), 0.5),
+             "command": np.zeros((M, 1, 3))}
+        return s, np.ones((M, 1), bool), np.array([False]), 0.02
+    monkeypatch.setattr(evaluate, "skill_episodes", episodes)
     gen.score_teachers(("walk_teacher",), robots=2)
     table = json.loads((folder / "eval.json").read_text())
-    assert table["robots"] == 2 and table["iteration"] == 1500
+    assert asked == [("walk", 2)] and table["robots"] == 2 and table["iteration"] == 1500
     assert not Path(table["checkpoint"]).is_absolute() and table["checkpoint"].endswith("walk_teacher/policy.pt")
-    assert list(table["style"]) == ["walk"] and table["style"]["walk"]["transitions"] > 0
-    assert table["style"]["walk"]["nn_distance"] < 0.7
+    assert table["walk"]["lin_vel_error_m_s"] == pytest.approx(0.25) and table["walk"]["fall_rate"] == 0.0
+    assert list(table["style"]) == ["walk"] and table["style"]["walk"]["transitions"] == min(M, 4000)
+    assert table["style"]["walk"]["nn_distance"] == pytest.approx(0.0, abs=1e-3)
     with pytest.raises(gen.RecordError, match="standup_teacher/policy.pt: no such teacher"):
         gen.score_teachers(("standup_teacher",), robots=2)
 
