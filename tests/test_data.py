@@ -449,11 +449,12 @@ def test_score_writes_the_teachers_table_against_the_clips_in_data(tmp_path, mon
     # records and a style row of the walk alone (the teacher trained the walk task alone)
     import shutil
     import evaluate
+    import style_fidelity
     folder = tmp_path / "walk_teacher"
     shutil.copytree(gen.TEACHERS / "walk_teacher", folder)
     (folder / "eval.json").write_text('{"style": {"walk": "stale"}}')
     monkeypatch.setattr(gen, "TEACHERS", tmp_path)
-    clips, P = evaluate.data_transitions("walk", 0.02), md.PHI_DIM                # (M, 2 P)
+    clips, P = style_fidelity.data_transitions("walk", 0.02), md.PHI_DIM                # (M, 2 P)
     M, asked = len(clips), []
 
     def episodes(act, config, task, robots, seed, **overrides):

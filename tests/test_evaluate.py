@@ -1,4 +1,5 @@
-"""evaluate.py: the skills table from hand-made records, and clear errors.
+"""evaluate.py: the skills table and robustness rows from hand-made records, clear errors;
+style_fidelity.py: the style score by hand and against what it must and must not see.
 
 The end-to-end use (eval and play of a trained smoke run) is in test_multiamp.py, where
 the run is trained once.
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 import evaluate
+import style_fidelity
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -151,43 +153,43 @@ def test_the_shipped_policy_is_the_preset_of_this_code(preset):
 
 
 def test_auc_by_hand():
-    assert evaluate.auc(np.array([1.0, 2.0, 3.0]), np.array([0.0, 0.5])) == 1.0   # every pair ordered
-    assert evaluate.auc(np.array([0.0]), np.array([1.0])) == 0.0
-    assert evaluate.auc(np.array([1.0, 1.0]), np.array([1.0, 1.0])) == 0.5          # all ties: half
+    assert style_fidelity.auc(np.array([1.0, 2.0, 3.0]), np.array([0.0, 0.5])) == 1.0   # every pair ordered
+    assert style_fidelity.auc(np.array([0.0]), np.array([1.0])) == 0.0
+    assert style_fidelity.auc(np.array([1.0, 1.0]), np.array([1.0, 1.0])) == 0.5          # all ties: half
     # positives {1, 3}, negatives {2}: pairs (1 < 2), (3 > 2) -> 1 of 2
-    assert evaluate.auc(np.array([1.0, 3.0]), np.array([2.0])) == 0.5
+    assert style_fidelity.auc(np.array([1.0, 3.0]), np.array([2.0])) == 0.5
 
 
 def test_style_score_tells_apart_only_what_differs_above_the_floors():
     rng = np.random.default_rng(0)
-    floors = evaluate.phi_floors()                                    # (100,)
+    floors = style_fidelity.phi_floors()                                    # (100,)
     same = [rng.normal(size=(2000, 100)) for _ in range(2)]           # one distribution, twice
-    s = evaluate.two_sample_score(*same, floors=np.full(100, 1e-9))
+    s = style_fidelity.two_sample_score(*same, floors=np.full(100, 1e-9))
     assert abs(s["auc"] - 0.5) < 0.05, s
     shifted = same[1].copy()
     shifted[:, :5] += 2.0                                             # five columns moved by 2 std
-    s = evaluate.two_sample_score(same[0], shifted, floors=np.full(100, 1e-9))
-    assert s["auc"] > 0.95 and {name for name, _ in s["largest_gaps"]} <= set(evaluate.phi_names()[:5]), s
+    s = style_fidelity.two_sample_score(same[0], shifted, floors=np.full(100, 1e-9))
+    assert s["auc"] > 0.95 and {name for name, _ in s["largest_gaps"]} <= set(style_fidelity.phi_names()[:5]), s
     # data constant in every column, the policy jittering at a fifth of each floor: no floor
     # separates them perfectly, the floors hide it
     still, jitter = np.zeros((2000, 100)), rng.normal(size=(2000, 100)) * 0.2 * floors
-    assert evaluate.two_sample_score(jitter, still, floors=np.full(100, 1e-9))["auc"] > 0.95
-    assert evaluate.two_sample_score(jitter, still, floors=floors)["auc"] < 0.6
+    assert style_fidelity.two_sample_score(jitter, still, floors=np.full(100, 1e-9))["auc"] > 0.95
+    assert style_fidelity.two_sample_score(jitter, still, floors=floors)["auc"] < 0.6
 
 
 def test_nn_interval_by_hand():
     # every robot at 0.8: every draw averages 0.8
-    assert evaluate.nn_interval([[r, 0.8, 10] for r in range(5)]) == pytest.approx((0.8, 0.8))
+    assert style_fidelity.nn_interval([[r, 0.8, 10] for r in range(5)]) == pytest.approx((0.8, 0.8))
     # robot A at 1.0 over 3 transitions, B at 3.0 over 1; a draw of two robots is AA (p 1/4):
     # 1.0, AB (1/2): (3 * 1 + 3) / 4 = 1.5, BB (1/4): 3.0 -> the 2.5 / 97.5 percentiles 1 and 3
-    assert evaluate.nn_interval([[0, 1.0, 3], [1, 3.0, 1]]) == pytest.approx((1.0, 3.0))
+    assert style_fidelity.nn_interval([[0, 1.0, 3], [1, 3.0, 1]]) == pytest.approx((1.0, 3.0))
 
 
 def test_nn_interval_is_as_wide_as_the_normal_theory_says():
     # 32 robots of 50 transitions, robot means ~ N(1, 0.1^2): the mean's 95 % interval is about
     # +-1.96 s / sqrt(32) (s the robots' spread, population form as the bootstrap draws it)
     m = np.random.default_rng(1).normal(1.0, 0.1, 32)
-    lo, hi = evaluate.nn_interval([[r, v, 50] for r, v in enumerate(m)])
+    lo, hi = style_fidelity.nn_interval([[r, v, 50] for r, v in enumerate(m)])
     half = 1.96 * m.std() / np.sqrt(32)
     assert lo < m.mean() < hi and abs((hi - lo) / (2 * half) - 1) < 0.1, (lo, hi, half)
 
@@ -199,16 +201,16 @@ def test_style_score_per_robot_adds_up_to_the_distance():
     policy = rng.normal(size=(2000, 100))
     robots = np.repeat(np.arange(4), 500)                             # robots 0-3, 500 each
     policy[robots >= 2] += 1.0                                        # robots 2 and 3 moved off the data
-    s = evaluate.two_sample_score(policy, data, floors=floors, robots=robots)
+    s = style_fidelity.two_sample_score(policy, data, floors=floors, robots=robots)
     who, m, c = np.array(s["nn_by_robot"]).T
     assert c.sum() == s["transitions"] and (m * c).sum() / c.sum() == pytest.approx(s["nn_distance"])
     assert who.tolist() == [0, 1, 2, 3] and max(m[:2]) < min(m[2:]) and s["nn_ci"][0] <= s["nn_distance"] <= s["nn_ci"][1]
-    assert "nn_ci" not in evaluate.two_sample_score(policy, data, floors=floors)
+    assert "nn_ci" not in style_fidelity.two_sample_score(policy, data, floors=floors)
     # style_robots: robot 1's steps under style 2 while alive, robot 0's under style 0
-    T, N, P = 3, 2, evaluate.md.PHI_DIM
+    T, N, P = 3, 2, style_fidelity.md.PHI_DIM
     records = {"style": np.array([[0, 2], [0, 2], [2, 2]]), "phi": np.zeros((T, N, P)), "phi_next": np.zeros((T, N, P))}
     alive = np.array([[True, True], [True, False], [True, False]])
-    x, who = evaluate.style_transitions(records, alive, 2), evaluate.style_robots(records, alive, 2)
+    x, who = style_fidelity.style_transitions(records, alive, 2), style_fidelity.style_robots(records, alive, 2)
     assert x.shape == (2, 2 * P) and who.tolist() == [1, 0]          # (t0, robot 1), (t2, robot 0)
 
 

@@ -2,8 +2,8 @@
 
 A concept file may import only what its docstring allows: ppo.py and discriminator.py torch
 + the standard library, motion_data.py numpy (+ torch), env_aow.py adds pybullet and
-motion_data (for the one phi definition), evaluate.py needs env_aow, ppo and motion_data (the
-style score's clips; not multiamp),
+motion_data (for the one phi definition), style_fidelity.py numpy, torch and motion_data (the
+clips it scores against), evaluate.py needs env_aow, ppo, motion_data and style_fidelity (not multiamp),
 multiamp.py wires them all.
 """
 import ast
@@ -18,7 +18,9 @@ THIRD_PARTY = {
     "discriminator.py": {"torch"},
     "motion_data.py": {"numpy", "torch"},
     "env_aow.py": {"numpy", "torch", "pybullet", "pybullet_data", "motion_data"},
-    "evaluate.py": {"numpy", "torch", "pybullet", "matplotlib", "PIL", "onnx", "env_aow", "ppo", "motion_data"},
+    "evaluate.py": {"numpy", "torch", "pybullet", "matplotlib", "PIL", "onnx", "env_aow", "ppo", "motion_data",
+                    "style_fidelity"},
+    "style_fidelity.py": {"numpy", "torch", "motion_data"},
     "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "ppo", "discriminator", "motion_data",
                     "evaluate"},
 }
