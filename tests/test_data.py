@@ -1,11 +1,12 @@
-"""The committed motion clips (data/*.json) and data/generate.py, the program that makes them.
+"""The committed motion clips (data/*.json) and the programs that make them (data/generate.py, data/duck.py).
 
 Every clip must load and validate, and must be something our robot can do: joints inside
 the URDF limits, upright and at the right height where it drives, wheels on the ground,
 no trunk or leg on the ground and (duck) nothing on the table when the frames are replayed
 in a pybullet world of its own. The sit-down clip is the stand-up reversed, with velocities
-that match its positions. The kinematics of data/generate.py are checked against pybullet's,
-its optimiser against a closed-form minimum, and short real runs of it against the files.
+that match its positions. The duck's kinematics (data/duck.py) are checked against pybullet's,
+its optimiser against a closed-form minimum, and short real runs of the recorders against the
+files.
 """
 import importlib.util
 import json
@@ -48,6 +49,7 @@ def load_generate():
 
 
 gen = load_generate()
+duck = gen.duck                              # data/duck.py, imported by generate.py
 
 
 def clip(name) -> md.Clip:
@@ -91,7 +93,7 @@ class Replay:
             cfg = env_aow.EnvConfig()
             half = [v / 2 for v in cfg.table_size]
             self.underside = cfg.table_clearance
-            self.front, self.back = gen.S.duck_table_dist, gen.S.duck_table_dist + cfg.table_size[0]
+            self.front, self.back = duck.S.table_dist, duck.S.table_dist + cfg.table_size[0]
             self.table = pb.createMultiBody(0, pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c),
                                             basePosition=[self.front + half[0], 0, self.underside + half[2]],
                                             physicsClientId=c)
@@ -122,7 +124,7 @@ def nominal_height():
     """Base height over flat ground in the default pose, by pybullet's forward kinematics."""
     r = Replay()
     f = np.zeros(md.FRAME_DIM)
-    f[6], f[7:23] = 1.0, gen.Q0
+    f[6], f[7:23] = 1.0, duck.Q0
     r.place(f)
     h = WHEEL_RADIUS - r.wheel_centres()[:, 2].min()
     r.close()
@@ -293,7 +295,7 @@ def test_recorded_velocities_match_their_positions(path):
 
 
 # ---------------------------------------------------------------------------------------
-# data/generate.py: kinematics against pybullet, the optimiser, short real runs
+# data/duck.py and data/generate.py: kinematics against pybullet, the optimiser, short real runs
 # ---------------------------------------------------------------------------------------
 def test_forward_kinematics_matches_pybullet():
     r = Replay()
@@ -303,7 +305,7 @@ def test_forward_kinematics_matches_pybullet():
             f = np.zeros(md.FRAME_DIM)
             f[6], f[7:23] = 1.0, rng.uniform(-1.5, 1.5, 16)
             r.place(f)
-            assert np.allclose(gen.wheel_positions_b(f[7:23]), r.wheel_centres().ravel(), atol=1e-6)
+            assert np.allclose(duck.wheel_positions_b(f[7:23]), r.wheel_centres().ravel(), atol=1e-6)
     finally:
         r.close()
 
@@ -311,31 +313,31 @@ def test_forward_kinematics_matches_pybullet():
 def test_leg_ik_inverts_the_forward_kinematics():
     for leg in ("LF", "LH"):
         l = md.LEGS.index(leg)
-        hip = gen.hip_position_b(leg)
+        hip = duck.hip_position_b(leg)
         x, z = np.array([0.1, -0.2, 0.3]), np.array([-0.54, -0.35, -0.45])
-        hfe, kfe, err = gen.leg_ik(leg, x, z)
-        q = np.tile(gen.Q0, (3, 1))
+        hfe, kfe, err = duck.leg_ik(leg, x, z)
+        q = np.tile(duck.Q0, (3, 1))
         q[:, 4 * l + 1], q[:, 4 * l + 2] = hfe, kfe
-        w = gen.wheel_positions_b(q)[:, 3 * l:3 * l + 3]
+        w = duck.wheel_positions_b(q)[:, 3 * l:3 * l + 3]
         assert np.allclose(w[:, 0] - hip[0], x, atol=1e-9) and np.allclose(w[:, 2] - hip[2], z, atol=1e-9)
         assert (err == 0).all()
     # the default pose comes back from its own wheel position: HFE +-0.4, KFE -+0.8
     for l, leg in enumerate(md.LEGS):
-        w = gen.wheel_positions_b(gen.Q0)[3 * l:3 * l + 3] - gen.hip_position_b(leg)
-        hfe, kfe, _ = gen.leg_ik(leg, np.array(w[0]), np.array(w[2]))
-        assert (float(hfe), float(kfe)) == pytest.approx((gen.Q0[4 * l + 1], gen.Q0[4 * l + 2]), abs=1e-9)
+        w = duck.wheel_positions_b(duck.Q0)[3 * l:3 * l + 3] - duck.hip_position_b(leg)
+        hfe, kfe, _ = duck.leg_ik(leg, np.array(w[0]), np.array(w[2]))
+        assert (float(hfe), float(kfe)) == pytest.approx((duck.Q0[4 * l + 1], duck.Q0[4 * l + 2]), abs=1e-9)
 
 
 def test_optimiser_finds_a_closed_form_minimum():
     # J(z) = sum_i (i + 1) (z_i - c_i)^2 has its minimum at z = c; Adam at lr 0.01 moves about
     # 0.01 per step, so 400 steps cover the distance |c|_inf = 1.5 with room to settle.
     c = np.array([1.5, -0.5, 0.25])
-    z, hist = gen.optimise(lambda z: float(np.sum((np.arange(3) + 1) * (z - c) ** 2)), np.zeros(3), 400)
+    z, hist = duck.optimise(lambda z: float(np.sum((np.arange(3) + 1) * (z - c) ** 2)), np.zeros(3), 400)
     assert np.allclose(z, c, atol=0.01) and hist[-1] < 1e-3
 
 
 def test_spline_basis_pins_the_ends_and_sums_to_one_inside():
-    B = gen.bspline_basis(151, 16)
+    B = duck.bspline_basis(151, 16)
     # at t = 0 and T every kept spline is 0; one sample in (u = 0.1 knot gaps) only the edge
     # of knot 2's spline reaches there: (2 - 1.9)^3 / 6 = 1.67e-4, the cubic contact that
     # makes value, slope and curvature start at 0
@@ -350,10 +352,10 @@ def test_spline_basis_pins_the_ends_and_sums_to_one_inside():
 @pytest.mark.slow
 def test_duck_optimisation_short_run_clears_the_table():
     import env_aow
-    prob = gen.DuckProblem(env_aow.EnvConfig())
+    prob = duck.DuckProblem(env_aow.EnvConfig())
     z0 = np.zeros(3 * prob.B.shape[1])
     assert prob.terms(z0)["clear"] > 1e4                       # standing tall hits the table
-    z, hist = gen.optimise(prob.cost, z0, 40)
+    z, hist = duck.optimise(prob.cost, z0, 40)
     h, q, _ = prob.unpack(z)
     assert hist[-1] < 1e-3 * hist[0]
     # trunk top below the underside (0.62 m) wherever the trunk is within 0.15 m of the table
