@@ -1,11 +1,12 @@
-"""The committed motion clips (data/*.json) and data/generate.py, the program that makes them.
+"""The committed motion clips (data/*.json) and the programs that make them (data/generate.py, data/duck.py).
 
 Every clip must load and validate, and must be something our robot can do: joints inside
 the URDF limits, upright and at the right height where it drives, wheels on the ground,
 no trunk or leg on the ground and (duck) nothing on the table when the frames are replayed
 in a pybullet world of its own. The sit-down clip is the stand-up reversed, with velocities
-that match its positions. The kinematics of data/generate.py are checked against pybullet's,
-its optimiser against a closed-form minimum, and short real runs of it against the files.
+that match its positions. The duck's kinematics (data/duck.py) are checked against pybullet's,
+its optimiser against a closed-form minimum, and short real runs of the recorders against the
+files.
 """
 import importlib.util
 import json
@@ -48,6 +49,7 @@ def load_generate():
 
 
 gen = load_generate()
+duck = gen.duck                              # data/duck.py, imported by generate.py
 
 
 def clip(name) -> md.Clip:
@@ -91,7 +93,7 @@ class Replay:
             cfg = env_aow.env_config()
             half = [v / 2 for v in cfg.tasks.table_size]
             self.underside = cfg.tasks.table_clearance
-            self.front, self.back = gen.S.duck_table_dist, gen.S.duck_table_dist + cfg.tasks.table_size[0]
+            self.front, self.back = duck.S.table_dist, duck.S.table_dist + cfg.tasks.table_size[0]
             self.table = pb.createMultiBody(0, pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c),
                                             basePosition=[self.front + half[0], 0, self.underside + half[2]],
                                             physicsClientId=c)
@@ -122,7 +124,7 @@ def nominal_height():
     """Base height over flat ground in the default pose, by pybullet's forward kinematics."""
     r = Replay()
     f = np.zeros(md.FRAME_DIM)
-    f[6], f[7:23] = 1.0, gen.Q0
+    f[6], f[7:23] = 1.0, duck.Q0
     r.place(f)
     h = WHEEL_RADIUS - r.wheel_centres()[:, 2].min()
     r.close()
@@ -293,7 +295,7 @@ def test_recorded_velocities_match_their_positions(path):
 
 
 # ---------------------------------------------------------------------------------------
-# data/generate.py: kinematics against pybullet, the optimiser, short real runs
+# data/duck.py and data/generate.py: kinematics against pybullet, the optimiser, short real runs
 # ---------------------------------------------------------------------------------------
 def test_forward_kinematics_matches_pybullet():
     r = Replay()
@@ -303,7 +305,7 @@ def test_forward_kinematics_matches_pybullet():
             f = np.zeros(md.FRAME_DIM)
             f[6], f[7:23] = 1.0, rng.uniform(-1.5, 1.5, 16)
             r.place(f)
-            assert np.allclose(gen.wheel_positions_b(f[7:23]), r.wheel_centres().ravel(), atol=1e-6)
+            assert np.allclose(duck.wheel_positions_b(f[7:23]), r.wheel_centres().ravel(), atol=1e-6)
     finally:
         r.close()
 
@@ -311,31 +313,31 @@ def test_forward_kinematics_matches_pybullet():
 def test_leg_ik_inverts_the_forward_kinematics():
     for leg in ("LF", "LH"):
         l = md.LEGS.index(leg)
-        hip = gen.hip_position_b(leg)
+        hip = duck.hip_position_b(leg)
         x, z = np.array([0.1, -0.2, 0.3]), np.array([-0.54, -0.35, -0.45])
-        hfe, kfe, err = gen.leg_ik(leg, x, z)
-        q = np.tile(gen.Q0, (3, 1))
+        hfe, kfe, err = duck.leg_ik(leg, x, z)
+        q = np.tile(duck.Q0, (3, 1))
         q[:, 4 * l + 1], q[:, 4 * l + 2] = hfe, kfe
-        w = gen.wheel_positions_b(q)[:, 3 * l:3 * l + 3]
+        w = duck.wheel_positions_b(q)[:, 3 * l:3 * l + 3]
         assert np.allclose(w[:, 0] - hip[0], x, atol=1e-9) and np.allclose(w[:, 2] - hip[2], z, atol=1e-9)
         assert (err == 0).all()
     # the default pose comes back from its own wheel position: HFE +-0.4, KFE -+0.8
     for l, leg in enumerate(md.LEGS):
-        w = gen.wheel_positions_b(gen.Q0)[3 * l:3 * l + 3] - gen.hip_position_b(leg)
-        hfe, kfe, _ = gen.leg_ik(leg, np.array(w[0]), np.array(w[2]))
-        assert (float(hfe), float(kfe)) == pytest.approx((gen.Q0[4 * l + 1], gen.Q0[4 * l + 2]), abs=1e-9)
+        w = duck.wheel_positions_b(duck.Q0)[3 * l:3 * l + 3] - duck.hip_position_b(leg)
+        hfe, kfe, _ = duck.leg_ik(leg, np.array(w[0]), np.array(w[2]))
+        assert (float(hfe), float(kfe)) == pytest.approx((duck.Q0[4 * l + 1], duck.Q0[4 * l + 2]), abs=1e-9)
 
 
 def test_optimiser_finds_a_closed_form_minimum():
     # J(z) = sum_i (i + 1) (z_i - c_i)^2 has its minimum at z = c; Adam at lr 0.01 moves about
     # 0.01 per step, so 400 steps cover the distance |c|_inf = 1.5 with room to settle.
     c = np.array([1.5, -0.5, 0.25])
-    z, hist = gen.optimise(lambda z: float(np.sum((np.arange(3) + 1) * (z - c) ** 2)), np.zeros(3), 400)
+    z, hist = duck.optimise(lambda z: float(np.sum((np.arange(3) + 1) * (z - c) ** 2)), np.zeros(3), 400)
     assert np.allclose(z, c, atol=0.01) and hist[-1] < 1e-3
 
 
 def test_spline_basis_pins_the_ends_and_sums_to_one_inside():
-    B = gen.bspline_basis(151, 16)
+    B = duck.bspline_basis(151, 16)
     # at t = 0 and T every kept spline is 0; one sample in (u = 0.1 knot gaps) only the edge
     # of knot 2's spline reaches there: (2 - 1.9)^3 / 6 = 1.67e-4, the cubic contact that
     # makes value, slope and curvature start at 0
@@ -350,10 +352,10 @@ def test_spline_basis_pins_the_ends_and_sums_to_one_inside():
 @pytest.mark.slow
 def test_duck_optimisation_short_run_clears_the_table():
     import env_aow
-    prob = gen.DuckProblem(env_aow.env_config())
+    prob = duck.DuckProblem(env_aow.env_config())
     z0 = np.zeros(3 * prob.B.shape[1])
     assert prob.terms(z0)["clear"] > 1e4                       # standing tall hits the table
-    z, hist = gen.optimise(prob.cost, z0, 40)
+    z, hist = duck.optimise(prob.cost, z0, 40)
     h, q, _ = prob.unpack(z)
     assert hist[-1] < 1e-3 * hist[0]
     # trunk top below the underside (0.62 m) wherever the trunk is within 0.15 m of the table
@@ -385,7 +387,7 @@ def untrained_teacher(preset: str):
     import multiamp
     from ppo import PPO
     cfg = multiamp.build_config(preset)[0]
-    cfg.env = multiamp.full_env(cfg.env)          # as a run's config.json holds it
+    cfg.env = {**multiamp.env_defaults(), **cfg.env}          # as a run's config.json holds it
     agent = PPO(gen.env_aow.NUM_OBS, gen.env_aow.NUM_ACTIONS, 1, cfg.ppo)
     agent.eval_mode()
     return (lambda obs: agent.act_inference(torch.as_tensor(obs))), asdict(cfg)
@@ -441,23 +443,37 @@ def test_ship_leaves_the_training_end_table_behind_and_removes_the_previous_one(
     assert (run / "eval.json").is_file()              # nothing lost: it stays with its run
 
 
-@pytest.mark.slow
 def test_score_writes_the_teachers_table_against_the_clips_in_data(tmp_path, monkeypatch):
-    # the walk teacher copied alone, 2 robots: its table replaces a stale one, names the
-    # policy without a machine's path and carries a style row of the walk, near the walk clips
-    # recorded from this very teacher (0.551 measured at 2 robots; the students lie at
-    # 0.84-0.96 and their data-free twins at 1.09-1.13, at 32)
+    # the shipped walk teacher copied alone, its episodes hand-made: one robot whose transitions
+    # are the walk clips' own (so each lies at distance 0 from its nearest clip transition, where
+    # any other style's clips lie about 1 away), velocity error 0.25 m/s, no fall. Its table
+    # replaces a stale one, names the policy without a machine's path, holds the walk row of those
+    # records and a style row of the walk alone (the teacher trained the walk task alone)
     import shutil
+    import evaluate
+    import style_fidelity
     folder = tmp_path / "walk_teacher"
     shutil.copytree(gen.TEACHERS / "walk_teacher", folder)
     (folder / "eval.json").write_text('{"style": {"walk": "stale"}}')
     monkeypatch.setattr(gen, "TEACHERS", tmp_path)
+    clips, P = style_fidelity.data_transitions("walk", 0.02), md.PHI_DIM                # (M, 2 P)
+    M, asked = len(clips), []
+
+    def episodes(act, config, task, robots, seed, **overrides):
+        asked.append((task, robots))
+        s = {"phi": clips[:, None, :P], "phi_next": clips[:, None, P:], "base_height": np.full((M, 1), 0.6),
+             "style": np.full((M, 1), evaluate.env_aow.AowEnv.STYLE_NAMES.index("walk")),
+             "lin_vel_error": np.full((M, 1), 0.25), "ang_vel_error": np.full((M, 1), 0.5),
+             "command": np.zeros((M, 1, 3))}
+        return s, np.ones((M, 1), bool), np.array([False]), 0.02
+    monkeypatch.setattr(evaluate, "skill_episodes", episodes)
     gen.score_teachers(("walk_teacher",), robots=2)
     table = json.loads((folder / "eval.json").read_text())
-    assert table["robots"] == 2 and table["iteration"] == 1500
+    assert asked == [("walk", 2)] and table["robots"] == 2 and table["iteration"] == 1500
     assert not Path(table["checkpoint"]).is_absolute() and table["checkpoint"].endswith("walk_teacher/policy.pt")
-    assert list(table["style"]) == ["walk"] and table["style"]["walk"]["transitions"] > 0
-    assert table["style"]["walk"]["nn_distance"] < 0.7
+    assert table["walk"]["lin_vel_error_m_s"] == pytest.approx(0.25) and table["walk"]["fall_rate"] == 0.0
+    assert list(table["style"]) == ["walk"] and table["style"]["walk"]["transitions"] == min(M, 4000)
+    assert table["style"]["walk"]["nn_distance"] == pytest.approx(0.0, abs=1e-3)
     with pytest.raises(gen.RecordError, match="standup_teacher/policy.pt: no such teacher"):
         gen.score_teachers(("standup_teacher",), robots=2)
 
