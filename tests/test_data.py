@@ -387,7 +387,7 @@ def untrained_teacher(preset: str):
     import multiamp
     from ppo import PPO
     cfg = multiamp.build_config(preset)[0]
-    cfg.env = {**multiamp.env_defaults(), **cfg.env}          # as a run's config.json holds it
+    cfg.env = multiamp.full_env(cfg.env)          # as a run's config.json holds it
     agent = PPO(gen.env_aow.NUM_OBS, gen.env_aow.NUM_ACTIONS, 1, cfg.ppo)
     agent.eval_mode()
     return (lambda obs: agent.act_inference(torch.as_tensor(obs))), asdict(cfg)

@@ -47,7 +47,7 @@ def test_trunk_contact_ends_every_task_a_thigh_on_the_ground_all_but_the_stand_u
         assert links_near_ground(env, i) == THIGH_LINKS
         # actions that hold the pose (q0 + 0.5 a = KNEEL; the KFE's 7.9 < clip 10): zero actions
         # would swing the folded shanks past the joint-velocity limit within the step
-        actions[i] = torch.from_numpy((KNEEL - Q0) / env.cfg.action_scale)
+        actions[i] = torch.from_numpy((KNEEL - Q0) / env.cfg.control.action_scale)
     _, _, done, ex = env.step(actions)
     assert ex["state"]["leg_contact"].tolist() == [False, True] * 3  # seen on the thighs
     # the trunk ends walk, duck and stand-up; a thigh ends walk and duck, not the stand-up

@@ -226,10 +226,11 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     evaluate.env_aow.check_config(evaluate.env_config(trained, num_envs=2, task_weights=(0.0, 1.0, 0.0)))
     changed = {}
     drive = {"actuator_model": True, "actuator_saturation_nm": 120.0}     # what the run's robot lacks of it
-    drive = {k: v for k, v in drive.items() if vars(calm)[k] != v}
+    by_name = lambda c: {n: getattr(getattr(c, g), n) for n, g in evaluate.env_aow.GROUP_OF.items()}  # noqa: E731
+    drive = {k: v for k, v in drive.items() if by_name(calm)[k] != v}
     for name, overrides in evaluate.ROBUSTNESS.items():
-        cfg = vars(evaluate.env_config(trained, num_envs=2, **overrides))
-        changed[name] = {k: v for k, v in cfg.items() if v != vars(calm)[k]}
+        cfg = by_name(evaluate.env_config(trained, num_envs=2, **overrides))
+        changed[name] = {k: v for k, v in cfg.items() if v != by_name(calm)[k]}
     assert changed == {"nominal": {}, "random_pushes": {"pushes": True, "push_interval_s": 5.0},
                        "timed_pushes": {"timed_pushes": True, "timed_push_prob": 1.0},
                        "timed_pushes_forward": {"timed_pushes": True, "timed_push_prob": 1.0,
@@ -238,8 +239,8 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
                        "torque_speed": drive,
                        "friction_0.5": {"wheel_friction": 0.5}, "friction_1.25": {"wheel_friction": 1.25},
                        "payload_-5kg": {"payload_kg": -5.0}, "payload_+5kg": {"payload_kg": 5.0},
-                       **{f"terrain_level_{k}": {"terrain": True, "terrain_curriculum": False,
-                                                 "terrain_start_level": k} for k in (0, 3, 6, 9)}}
+                       **{f"terrain_level_{k}": {"on": True, "curriculum": False, "start_level": k}
+                          for k in (0, 3, 6, 9)}}
 
 
 def canned_policy(monkeypatch, task_weights=(1.0, 1.0, 1.0), iteration=1400):
@@ -249,7 +250,7 @@ def canned_policy(monkeypatch, task_weights=(1.0, 1.0, 1.0), iteration=1400):
     seen = []
 
     def episodes(act, config, task, episodes, seed, **overrides):
-        seen.append((task, overrides, config["env"]))
+        seen.append((task, overrides, {**config["env"], **config.get("robot", {})}))
         if task == "walk":
             extra = 0.1 * overrides.get("payload_kg", 0.0)
             return walk_records((0.1 + extra, 0.3 + extra))

@@ -224,12 +224,13 @@ def test_set_overrides_nested_fields_and_names_unknown_keys():
     for item in ("env.tasks.table_terminates=false", "disc.style_weight=0.1", "ppo.num_steps=12",
                  "task_weights=[0, 1, 2]", "run_name=abc", "env.rewards.torque=-2e-5"):
         multiamp.apply_setting(cfg, *multiamp.parse_setting(item))
-    assert cfg.env["table_terminates"] is False and cfg.disc.style_weight == 0.1
+    assert cfg.env["tasks"]["table_terminates"] is False and cfg.disc.style_weight == 0.1
     assert cfg.ppo.num_steps == 12 and cfg.task_weights == (0, 1, 2) and cfg.run_name == "abc"
-    assert cfg.env["walk_prefix_s"] == (0.0, 0.0)            # the preset's other env settings stay
+    assert cfg.env["tasks"]["walk_prefix_s"] == (0.0, 0.0)   # the preset's other env settings stay
     # one reward weight changes, the preset's others stay, the rest keep EnvConfig's
-    assert cfg.env["weights"]["torque"] == -2e-5 and cfg.env["weights"]["dof_acc"] == -2.5e-7
-    assert cfg.env["weights"]["lin_vel"] == 1.5
+    settings = multiamp.all_settings(cfg)
+    assert settings["env.rewards.torque"] == -2e-5 and settings["env.rewards.dof_acc"] == -2.5e-7
+    assert settings["env.rewards.lin_vel"] == 1.5
     for bad in ("env.no_such_field=1", "ppo.nope=1", "other.iterations=3", "env.rewards.nope=1"):
         with pytest.raises(multiamp.ConfigError, match="names no setting"):
             multiamp.apply_setting(cfg, *multiamp.parse_setting(bad))
