@@ -99,60 +99,74 @@ class TrainConfig:
 # takes them -> (value, reason), and an optional "schedule": iteration -> {key: (value,
 # reason)}, the value from that iteration on, or a ramp {"ramp": [a, b], "until": end} going
 # linearly from a there to b at end (apply_schedule). D<n>: item n of README "Deviations".
+# the cheaper networks and discriminators for 2 CPU cores, and the skill fixes: `paper` and
+# the teachers' base `all` share them
+SIZED_FOR_CPU = {
+    "ppo.actor_hidden": ((256, 128, 64), "D2: an update ~3x cheaper on one CPU thread"),
+    "ppo.critic_hidden": ((256, 128, 64), "D2: as the actor"),
+    "ppo.init_std": (0.5, "D3: D does not score every policy step -1 from the start"),
+    "disc.hidden": ((512, 256), "D4: 4x cheaper than AMP_for_hardware's [1024, 512]"),
+    "disc.n_updates": (2, "D4: 2 steps at 1e-4 saturate D less than 20 at 1e-3"),
+    "disc.learning_rate": (1e-4, "D4: as n_updates"),
+    "disc.buffer_capacity": (50_000, "D4: about 8 iterations of roll-outs"),
+    "disc.input_noise": (1.0, "D5: without it every D told the policy apart from iteration ~150"),
+    "disc.style_weight": (0.04, "D6: 2 x dt, the footing of the dt-scaled task terms"),
+    "env.disturb.joint_vel_termination": (False, "D7: ends 21 % of robot-steps at random actions"),
+    "env.rewards.torque": (-1e-5, "D8: legged_gym's; Table I's -1e-4 makes r < 0"),
+    "env.rewards.dof_acc": (-2.5e-7, "D8: legged_gym's, as torque"),
+    "env.tasks.walk_prefix_s": ((0.0, 1.5), "D9: trains the walk -> duck and walk -> stand switches"),
+    "cut_prefix_returns": (True, "D10: the walk is not scored by the next skill's reward"),
+    "env.tasks.table_terminates": (False, "D11: ending on contact taught it to stop short"),
+    "env.rewards.table": (-3.0, "D11: more per step than the duck term can pay"),
+    "env.tasks.duck_cmd_vx": (0.5, "D12: the duck term alone let the robots crawl"),
+}
+# Sec. III-C's robustness measures (`paper` has them, `paper_calm` not)
+SEC_3C = {
+    "env.disturb.pushes": (True, "Sec. III-C: random disturbances"),
+    "env.disturb.push_interval_s": (7.5, "legged_gym's 15 s of 20 s episodes, scaled to our 10 s"),
+    "env.disturb.timed_pushes": (True, "Sec. III-C: the stand-up's critical phase, the worst direction"),
+    "env.control.actuator_model": (True, "Sec. III-C: an actuator model (target latency + torque lag stand-in)"),
+    "env.control.actuator_saturation_nm": (120.0, "D25: Isaac Lab's ANYdrive 3 curve, no torque left at 7.5 rad/s"),
+    "env.control.drive_share": (0.0, "D25: the stand-up found first (schedule); with the drive from 0 it came ~300 later"),
+    "env.disturb.leg_vel_limit": (11.25, "D26: 1.5 x the URDF's 7.5, where the drive's curve leaves no torque"),
+    "env.disturb.vel_limit_steps": (2, "D26: one-step spikes of the sampled action ended most episodes"),
+    "env.rewards.sit_dof_vel_legs_only": (True, "Table II: r_dof_vel without the wheels"),
+    "env.disturb.randomize_friction": (True, "legged_gym's domain randomisation"),
+    "env.disturb.randomize_payload": (True, "legged_gym's domain randomisation"),
+    "env.terrain.on": (True, "Sec. III-C: rough terrain, Rudin et al.'s curriculum (the walk)"),
+}
 PRESETS = {
-    "all": {"about": "Sec. III's three tasks, walk, duck, stand-up [1, 1, 5], sized for 2 CPU cores",
-            "set": {
-        "ppo.actor_hidden": ((256, 128, 64), "D2: an update ~3x cheaper on one CPU thread"),
-        "ppo.critic_hidden": ((256, 128, 64), "D2: as the actor"),
-        "ppo.init_std": (0.5, "D3: D does not score every policy step -1 from the start"),
-        "disc.hidden": ((512, 256), "D4: 4x cheaper than AMP_for_hardware's [1024, 512]"),
-        "disc.n_updates": (2, "D4: 2 steps at 1e-4 saturate D less than 20 at 1e-3"),
-        "disc.learning_rate": (1e-4, "D4: as n_updates"),
-        "disc.buffer_capacity": (50_000, "D4: about 8 iterations of roll-outs"),
-        "disc.input_noise": (1.0, "D5: without it every D told the policy apart from iteration ~150"),
-        "disc.style_weight": (0.04, "D6: 2 x dt, the footing of the dt-scaled task terms"),
-        "env.disturb.joint_vel_termination": (False, "D7: ends 21 % of robot-steps at random actions"),
-        "env.rewards.torque": (-1e-5, "D8: legged_gym's; Table I's -1e-4 makes r < 0"),
-        "env.rewards.dof_acc": (-2.5e-7, "D8: legged_gym's, as torque"),
-        "env.tasks.walk_prefix_s": ((0.0, 1.5), "D9: trains the walk -> duck and walk -> stand switches"),
-        "cut_prefix_returns": (True, "D10: the walk is not scored by the next skill's reward"),
-        "env.tasks.table_terminates": (False, "D11: ending on contact taught it to stop short"),
-        "env.rewards.table": (-3.0, "D11: more per step than the duck term can pay"),
-        "env.tasks.duck_cmd_vx": (0.5, "D12: the duck term alone let the robots crawl"),
-        "standup_rsi": (0.25, "D13: balancing and sitting practised before the stand-up is found"),
-    }},
-    "paper_calm": {"base": "all", "about": "`all` for 1400 iterations, no entropy bonus: `paper` without Sec. III-C",
-              "set": {"iterations": (1400, "D14: at 1000 the stand-up was still being learned"),
-                      "ppo.entropy_coef": (0.0, "D24: without it the mean action tracks the speed and stays up"),
-                      "standup_rsi": (0.0, "D13: the stand-up data-free as in the paper; gentler sit-down without it")}},
-    # Sec. III-C's robustness measures on top of `paper_calm`, the baseline of the
-    # robustness table
-    "paper": {"base": "paper_calm", "about": "`make train`: `paper_calm` with Sec. III-C: pushes, timed "
-                                            "pushes, drive model, joint-velocity termination, rough terrain", "set": {
-        "env.disturb.pushes": (True, "Sec. III-C: random disturbances"),
-        "env.disturb.push_interval_s": (7.5, "legged_gym's 15 s of 20 s episodes, scaled to our 10 s"),
-        "env.disturb.timed_pushes": (True, "Sec. III-C: the stand-up's critical phase, the worst direction"),
-        "env.control.actuator_model": (True, "Sec. III-C: an actuator model (target latency + torque lag stand-in)"),
-        "env.control.actuator_saturation_nm": (120.0, "D25: Isaac Lab's ANYdrive 3 curve, no torque left at 7.5 rad/s"),
-        "env.control.drive_share": (0.0, "D25: the stand-up found first (schedule); with the drive from 0 it came ~300 later"),
-        "env.disturb.leg_vel_limit": (11.25, "D26: 1.5 x the URDF's 7.5, where the drive's curve leaves no torque"),
-        "env.disturb.vel_limit_steps": (2, "D26: one-step spikes of the sampled action ended most episodes"),
-        "env.rewards.sit_dof_vel_legs_only": (True, "Table II: r_dof_vel without the wheels"),
-        "env.disturb.randomize_friction": (True, "legged_gym's domain randomisation"),
-        "env.disturb.randomize_payload": (True, "legged_gym's domain randomisation"),
-        "env.terrain.on": (True, "Sec. III-C: rough terrain, Rudin et al.'s curriculum (the walk)"),
+    "paper": {"about": "`make train`: Sec. III's three tasks, walk, duck, stand-up [1, 1, 5], with Sec. III-C, "
+                       "sized for 2 CPU cores", "set": {
+        **SIZED_FOR_CPU,
+        "iterations": (1400, "D14: at 1000 the stand-up was still being learned"),
+        "ppo.entropy_coef": (0.0, "D24: without it the mean action tracks the speed and stays up"),
+        **SEC_3C,
     }, "schedule": {
         300: {"env.control.drive_share": ({"ramp": [0.0, 1.0], "until": 600},
-                                  "D25: the drive model in a share of new episodes rising to all")},
-        600: {"env.disturb.joint_vel_termination": (True, "Sec. III-C: a safety tolerance to the limits, once the "
-                                                  "drive is in every episode"),
+                                          "D25: the drive model in a share of new episodes rising to all")},
+        600: {"env.disturb.joint_vel_termination": (True, "Sec. III-C: a safety tolerance to the limits, once "
+                                                          "the drive is in every episode"),
               "env.disturb.vel_limit_scale": ({"ramp": [2.5, 1.0], "until": 1200},
-                                      "loose first (28 rad/s): the full limit ends most random-action steps")},
+                                              "loose first (28 rad/s): the full limit ends most random-action steps")},
         1200: {"env.tasks.sit_buffer_s": (0.5, "D27: the touchdown comes 0.5-0.7 s after the sit command; "
-                                         "once the limits are full, Table II's terms see it"),
+                                               "once the limits are full, Table II's terms see it"),
                "env.tasks.walk_prefix_prob": ([1.0, 0.75], "D28: a quarter of the stand-ups commanded at the "
-                                                     "first step; from the first iteration on it cost the stand-up")},
+                                                           "first step; from the first iteration on it cost the stand-up")},
     }},
+    # `paper` without Sec. III-C (its settings back at their defaults, no schedule): the
+    # baseline of the robustness table
+    "paper_calm": {"base": "paper", "about": "`paper` without Sec. III-C", "schedule": {}, "set": {
+        key: (default, "Sec. III-C off") for key, default in (
+            ("env.disturb.pushes", False), ("env.disturb.push_interval_s", 15.0), ("env.disturb.timed_pushes", False),
+            ("env.control.actuator_model", False), ("env.control.actuator_saturation_nm", 0.0),
+            ("env.control.drive_share", 1.0), ("env.disturb.leg_vel_limit", 20.0), ("env.disturb.vel_limit_steps", 1),
+            ("env.rewards.sit_dof_vel_legs_only", False), ("env.disturb.randomize_friction", False),
+            ("env.disturb.randomize_payload", False), ("env.terrain.on", False))}},
+    # the teachers' and the smoke test's base: the CPU sizing without paper's length and entropy
+    "all": {"about": "the three tasks sized for 2 CPU cores, 1000 iterations, no Sec. III-C: the teachers' base",
+            "set": {**SIZED_FOR_CPU,
+                    "standup_rsi": (0.25, "D13: balancing and sitting practised before the stand-up is found")}},
     "no_sit_prior": {"base": "paper_calm", "about": "`paper_calm` with a data-free sit-down (Sec. III-B's baseline)",
                      "set": {"clips": ({"walk": WALK_CLIPS, "duck": DUCK_CLIPS}, "no sit-down data")}},
     "no_priors": {"base": "paper_calm", "about": "`paper_calm` with every style data-free: the style score's twin",
@@ -181,19 +195,18 @@ PRESETS = {
                                 "env.control.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
                                 "env.tasks.hop_limit_m": (0.05, "D23: a roll onto the hind wheels, not a hop"),
                                 "iterations": (500, "D21: stands up by then; by 800 only with a wobble")}},
-    # the other five configurations of Sec. III; styles of absent tasks have no data
-    "standup_only": {"base": "all", "about": "Sec. III: the stand-up alone", "set": {
-        "task_weights": ((0.0, 0.0, 1.0), "Sec. III"), "clips": ({"sit": SIT_CLIPS}, "its styles"),
-        "env.tasks.walk_prefix_s": ((0.0, 0.0), "a single skill: no walking first")}},
-    "duck_only": {"base": "all", "about": "Sec. III: the duck alone", "set": {
-        "task_weights": ((0.0, 1.0, 0.0), "Sec. III"), "clips": ({"duck": DUCK_CLIPS}, "its style"),
-        "env.tasks.walk_prefix_s": ((0.0, 0.0), "a single skill: no walking first")}},
-    "walk_only": {"base": "all", "about": "Sec. III: walking alone", "set": {
+    # the other five configurations of Sec. III: `paper` with other task weights; styles of
+    # absent tasks have no data
+    "standup_only": {"base": "paper", "about": "Sec. III: the stand-up alone", "set": {
+        "task_weights": ((0.0, 0.0, 1.0), "Sec. III"), "clips": ({"sit": SIT_CLIPS}, "its styles")}},
+    "duck_only": {"base": "paper", "about": "Sec. III: the duck alone", "set": {
+        "task_weights": ((0.0, 1.0, 0.0), "Sec. III"), "clips": ({"duck": DUCK_CLIPS}, "its style")}},
+    "walk_only": {"base": "paper", "about": "Sec. III: walking alone", "set": {
         "task_weights": ((1.0, 0.0, 0.0), "Sec. III"), "clips": ({"walk": WALK_CLIPS}, "its style")}},
-    "walk_standup": {"base": "all", "about": "Sec. III: walk and stand-up", "set": {
+    "walk_standup": {"base": "paper", "about": "Sec. III: walk and stand-up", "set": {
         "task_weights": ((1.0, 0.0, 5.0), "Sec. III"),
         "clips": ({"walk": WALK_CLIPS, "sit": SIT_CLIPS}, "their styles")}},
-    "walk_duck": {"base": "all", "about": "Sec. III: walk and duck", "set": {
+    "walk_duck": {"base": "paper", "about": "Sec. III: walk and duck", "set": {
         "task_weights": ((1.0, 1.0, 0.0), "Sec. III"),
         "clips": ({"walk": WALK_CLIPS, "duck": DUCK_CLIPS}, "their styles")}},
 }
@@ -278,6 +291,9 @@ def build_config(preset: str, flags: dict = None, sets: list = (), base: TrainCo
         for key, (value, why) in PRESETS[name]["set"].items():
             apply_setting(cfg, key, value)
             sources[key] = f"preset {name}: {why}"
+        if "schedule" in PRESETS[name]:               # a preset's schedule replaces its base's
+            cfg.schedule = {}
+            sources = {k: v for k, v in sources.items() if not k.startswith("schedule.")}
         for it, changes in PRESETS[name].get("schedule", {}).items():
             for key, (value, why) in changes.items():
                 cfg.schedule.setdefault(it, {})[key] = copy.deepcopy(value)

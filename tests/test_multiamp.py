@@ -226,7 +226,7 @@ def test_set_overrides_nested_fields_and_names_unknown_keys():
         multiamp.apply_setting(cfg, *multiamp.parse_setting(item))
     assert cfg.env["tasks"]["table_terminates"] is False and cfg.disc.style_weight == 0.1
     assert cfg.ppo.num_steps == 12 and cfg.task_weights == (0, 1, 2) and cfg.run_name == "abc"
-    assert cfg.env["tasks"]["walk_prefix_s"] == (0.0, 0.0)   # the preset's other env settings stay
+    assert cfg.env["tasks"]["duck_cmd_vx"] == 0.5             # the preset's other env settings stay
     # one reward weight changes, the preset's others stay, the rest keep EnvConfig's
     settings = multiamp.all_settings(cfg)
     assert settings["env.rewards.torque"] == -2e-5 and settings["env.rewards.dof_acc"] == -2.5e-7
@@ -265,8 +265,8 @@ def test_show_prints_every_setting_with_its_source():
     cfg, sources = multiamp.build_config("paper", flags={"seed": 4}, sets=["ppo.gamma=0.98"])
     text = multiamp.show(cfg, sources)
     lines = {line.split()[0]: line for line in text.splitlines()[2:]}
-    assert "preset paper_calm: D14" in lines["iterations"] and "1400" in lines["iterations"]
-    assert "preset all: D5" in lines["disc.input_noise"]
+    assert "preset paper: D14" in lines["iterations"] and "1400" in lines["iterations"]
+    assert "preset paper: D5" in lines["disc.input_noise"]
     assert lines["seed"].split()[1:] == ["4", "--seed"]
     assert lines["ppo.seed"].split()[1] == "4"                # PPO's seed follows seed
     assert lines["ppo.gamma"].split()[1:] == ["0.98", "--set"]
