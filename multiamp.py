@@ -41,7 +41,6 @@ import signal
 import sys
 import time
 from collections import defaultdict
-import dataclasses
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 

@@ -174,8 +174,9 @@ import sys
 sys.path.insert(0, {root!r})
 import env_aow
 from env_aow import AowEnv, EnvConfig
-hook = env_aow._stop_at_exit
-env_aow._stop_at_exit = lambda: (print("exit hook", flush=True), hook())   # counts its calls
+import workers
+hook = workers._stop_at_exit
+workers._stop_at_exit = lambda: (print("exit hook", flush=True), hook())   # counts its calls
 AowEnv(env_aow.env_config(num_envs=4, num_workers=2)).close()
 envs = [AowEnv(env_aow.env_config(num_envs=4, num_workers=2)) for _ in range(2)]
 envs[1].reset()
