@@ -80,7 +80,7 @@ import numpy as np
 import pybullet as pb
 import torch
 
-from workers import WorkerError, WorkerPool, concat_results  # noqa: F401  (WorkerError: the env's error)
+from workers import WorkerError, WorkerPool, concat_results  # noqa: F401 (the env's error)
 from motion_data import phi, PHI_DIM, FRAME_DIM, FRAME_SLICES, JOINT_NAMES, LEG_JOINTS, WHEEL_JOINTS
 
 URDF = Path(__file__).resolve().parent / "robot" / "aow.urdf"
@@ -558,35 +558,11 @@ class Transition:
 
 
 # ======================= One Bullet world holding n robots (in a worker process, or in this one)
-class World:
-    """n robots (global indices ids, tasks TASK_*) in one DIRECT world."""
+class Scene:
+    """A part of World: the Bullet side. Building the world (solver, ground, robots, tables),
+    reading the state into numpy (base, joints, wheels, contacts) and what follows from it
+    (base-frame velocities, alpha, contact flags, phi), placing a robot, rendering."""
 
-    PHYS_DT, DECIMATION = 0.005, 4                           # legged_gym sim dt, decimation
-
-    def __init__(self, cfg: EnvConfig, ids, tasks, seed):
-        self.cfg, self.ids, self.tasks = cfg, np.asarray(ids), np.asarray(tasks)
-        self.task_style = TASK_STYLE[self.tasks]                  # (n,) outside prefix and sit
-        self.rng = np.random.default_rng(seed)
-        # the pushes' own stream: switching them on leaves every other draw as it was
-        self.push_rng, terrain_rng, self.drive_rng = (np.random.default_rng(s) for s in
-                                                      np.random.SeedSequence(seed).spawn(3))
-        self.n, self.dt = len(ids), self.PHYS_DT * self.DECIMATION
-        # the configured durations in policy steps
-        self.max_steps = int(round(cfg.tasks.episode_s / self.dt))
-        self.resample_every = int(round(cfg.commands.cmd_resample_s / self.dt))
-        self.push_every = int(round(cfg.disturb.push_interval_s / self.dt))
-        self.p = Bullet()
-        self.terrain, self.level = None, np.zeros(self.n, int)      # level: of the walk robots' tiles
-        self._build_scene()
-        self._allocate_state()
-        if cfg.terrain.on:
-            self._build_terrain(terrain_rng)
-        # init_frames: task -> (frames (F, C), prob) of reference-state init
-        self.init_frames = {}
-        # CPU seconds in stepSimulation, the leg PD loop, the state read, all of step (bench)
-        self.timers = {name: CpuTimer() for name in ("sim", "busy", "pd", "read")}
-
-    # ----------------------------------------------------------------- building the world
     def _build_scene(self):
         """Solver settings, the ground plane, the robots on a grid and the duck robots' tables."""
         p, cfg = self.p, self.cfg
@@ -646,30 +622,103 @@ class World:
         self.robot_of = np.full(max(self.bodies + self.tables.tolist() + self.grounds) + 1, -1)
         self.robot_of[self.bodies] = np.arange(self.n)
 
-    def _allocate_state(self):
-        """Per-robot episode variables (steps counted from the episode start) and the state as
-        read from Bullet, all zero; ground[i, 1 + j]: link j of robot i touches the ground (0: base)."""
-        n, cfg = self.n, self.cfg
-        self.ep_step, self.sit_step, self.prefix, self.stand_steps = np.zeros((4, n), int)
-        self.over_steps = np.zeros(n, int)              # policy steps in a row beyond a velocity limit
-        self.stood, self.pushed, self.table_c = np.zeros((3, n), bool)
-        self.next_push, self.timed_armed, self.alpha_prev = np.zeros(n, int), np.zeros(n, bool), np.zeros(n)
-        self.cmd_base, self.goal_x, self.table_x = np.zeros((n, 3)), np.zeros(n), np.zeros((n, 2))
-        self.last_a, self.qd_prev, self.tau = np.zeros((3, n, 16))
-        self.drive_hist = np.tile(Q0_LEG, (cfg.control.actuator_latency_steps + 1, n, 1))   # targets, newest first
-        self.drive_tau = np.zeros((n, 12))
-        self.drive_on = np.ones(n, bool)                # this episode with the drive model (curriculum)
-        self.pos, self.lin_w, self.ang_w = np.zeros((3, n, 3))              # world frame
-        self.quat = np.zeros((n, 4))                                         # xyzw
-        self.q, self.qd, self.wheel_w = np.zeros((n, 16)), np.zeros((n, 16)), np.zeros((n, 4, 3))
-        self.ground = np.zeros((n, 17), bool)
-        self.front_force = np.zeros(n)                                       # N, both front wheels
-
     def timer(self, name) -> CpuTimer:
         """`with self.timer("sim"):` adds the block's CPU seconds to that bench timer."""
         return self.timers[name]
 
-    # ----------------------------------------------------------------- rough terrain (Sec. III-C)
+    def _read(self, idx, contacts=True):
+        """Bullet -> numpy for robots idx: base pose and velocity, joints, wheels, contacts."""
+        p, idx = self.p, np.asarray(idx, dtype=int)
+        bodies = [self.bodies[robot] for robot in idx]
+        base = [p.getBasePositionAndOrientation(b) for b in bodies]
+        vel = [p.getBaseVelocity(b) for b in bodies]
+        # per robot: 16 joint states (q, qd, reaction forces, motor torque), transposed by zip
+        joints = [tuple(zip(*p.getJointStates(b, range(16)))) for b in bodies]
+        wheels = [p.getLinkStates(b, WHEEL_JOINTS.tolist()) for b in bodies]
+        self.pos[idx], self.quat[idx] = [x[0] for x in base], [x[1] for x in base]
+        self.lin_w[idx], self.ang_w[idx] = [x[0] for x in vel], [x[1] for x in vel]
+        q_qd_tau = np.array([(r[0], r[1], r[3]) for r in joints])                 # (n, 3, 16)
+        self.q[idx], self.qd[idx] = q_qd_tau[:, 0], q_qd_tau[:, 1]
+        self.tau[idx[:, None], WHEEL_JOINTS] = q_qd_tau[:, 2, WHEEL_JOINTS]    # the velocity motors' torque
+        self.wheel_w[idx] = [[link[0] for link in r] for r in wheels]
+        self.ground[idx], self.table_c[idx], self.front_force[idx] = False, False, 0.0
+        if contacts:
+            self._read_contacts(idx)
+        self._derive_state()
+
+    def _read_contacts(self, idx):
+        """Ground and table contacts of robots idx, from one getContactPoints call for the world,
+        and the front wheels' normal force on the ground (of the last physics step)."""
+        # rows (body A, body B, link A, link B, normal force), one pass; ids read both ways
+        rows = np.array([cp[1:5] + cp[9:10] for cp in self.p.getContactPoints()]).reshape(-1, 5)
+        c, force = rows[:, :4].astype(np.int64), rows[:, 4]
+        for body, other, link in ((c[:, 0], c[:, 1], c[:, 2]), (c[:, 1], c[:, 0], c[:, 3])):
+            robot = self.robot_of[body]                                      # -1: not a robot
+            wanted = (robot >= 0) & np.isin(robot, idx)
+            robot, other, link, f = robot[wanted], other[wanted], link[wanted], force[wanted]
+            on_ground = np.isin(other, self.grounds)
+            self.ground[robot[on_ground], link[on_ground] + 1] = True
+            self.table_c[robot[other == self.tables[robot]]] = True
+            front = on_ground & np.isin(link, FRONT_WHEELS)
+            np.add.at(self.front_force, robot[front], f[front])
+
+    def _derive_state(self):
+        """Base-frame quantities, alpha, contact flags and phi(s) of the current state."""
+        self.rot = rot_matrix(self.quat)                                     # (n, 3, 3)
+        rt = self.rot.transpose(0, 2, 1)                                     # base-from-world
+        self.lin_b = np.einsum("nij,nj->ni", rt, self.lin_w)                 # (n, 3)
+        self.ang_b = np.einsum("nij,nj->ni", rt, self.ang_w)
+        self.grav_b = -self.rot[:, 2, :]                                     # R^T (0, 0, -1)
+        self.height = self.pos[:, 2] - self.ground_height(self.pos[:, :2])   # (n,) above the ground below
+        self.wheel_b = np.einsum("nij,nkj->nki", rt, self.wheel_w - self.pos[:, None]).reshape(self.n, 12)
+        self.alpha = alpha_angle(self.rot)
+        self.base_c, self.leg_c = self.ground[:, TRUNK_COLS].any(1), self.ground[:, LEG_COLS].any(1)
+        self.front_c = self.ground[:, FRONT_WHEELS + 1].any(1)       # f: a front wheel on the ground
+        # s: alpha < 15 deg, not f, and on the hind WHEELS: a thigh or shank on the ground is
+        # kneeling, from which the robot cannot sit down
+        self.standing = (self.alpha < STAND_ALPHA) & ~self.front_c & ~self.leg_c
+        self.phi = phi(self.height, self.quat, self.lin_b, self.ang_b, self.q, self.qd, self.wheel_b)
+
+    def _place(self, robot, quat, z, q, qd, lin, ang):
+        """Teleport a robot: pose, joints, then up to base height z or 5 mm wheel clearance."""
+        p, body, origin = self.p, self.bodies[robot], self.origin[robot]
+        p.resetBasePositionAndOrientation(body, origin + [0, 0, 2], quat)
+        p.resetJointStatesMultiDof(body, ALL_JOINTS, [[v] for v in q], [[v] for v in qd])
+        # lift the base so that the lowest wheel starts 5 mm above the ground (the highest bump
+        # within 1 m on terrain)
+        wheel_z = min(link[0][2] for link in p.getLinkStates(body, WHEEL_JOINTS.tolist(), 0, 1))
+        z = max(z, 2 - wheel_z + WHEEL_RADIUS + 0.005) + self.highest_ground_near(origin[:2])
+        p.resetBasePositionAndOrientation(body, origin + [0, 0, z], quat)
+        p.resetBaseVelocity(body, lin, ang)
+
+    def frames(self):
+        """The current state as motion-clip frames, columns in FRAME_SLICES order. (n, C)"""
+        return np.concatenate([self.pos - self.origin, self.quat, self.q, self.lin_b, self.ang_b, self.qd,
+                               self.wheel_b], 1)
+
+    def render(self, idx, width, height, camera):
+        """uint8 (height, width, 3) images, a camera following each robot of idx."""
+        p, images = self.p, []
+        proj = p.computeProjectionMatrixFOV(60, width / height, 0.05, 30)
+        for robot in idx:
+            view = p.computeViewMatrixFromYawPitchRoll(self.pos[robot].tolist(), camera["distance"],
+                                                       camera["yaw"], camera["pitch"], 0, 2)
+            img = p.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER)[2]
+            images.append(np.asarray(img, dtype=np.uint8).reshape(height, width, 4)[..., :3].copy())
+        return images
+
+    def timing(self):
+        """CPU seconds so far, for `bench`."""
+        return {f"{name}_s": timer.seconds for name, timer in self.timers.items()}
+
+    def close(self):
+        pb.disconnect(self.p.cid)
+
+
+class RoughTerrain:
+    """A part of World (Sec. III-C): rough terrain for the walk robots, legged_gym's tiles in
+    one heightfield, and Rudin et al.'s curriculum moving each robot's level."""
+
     def _build_terrain(self, rng):
         """legged_gym's terrain, in one heightfield beside the robots' grid: a row of
         terrain_levels square tiles, level k with smooth random bumps of k / (levels - 1) x
@@ -747,59 +796,135 @@ class World:
         """The tile levels of this world's walk robots."""
         return self.level[self.tasks == TASK_WALK]
 
-    # ----------------------------------------------------------------- reading the state
-    def _read(self, idx, contacts=True):
-        """Bullet -> numpy for robots idx: base pose and velocity, joints, wheels, contacts."""
-        p, idx = self.p, np.asarray(idx, dtype=int)
-        bodies = [self.bodies[robot] for robot in idx]
-        base = [p.getBasePositionAndOrientation(b) for b in bodies]
-        vel = [p.getBaseVelocity(b) for b in bodies]
-        # per robot: 16 joint states (q, qd, reaction forces, motor torque), transposed by zip
-        joints = [tuple(zip(*p.getJointStates(b, range(16)))) for b in bodies]
-        wheels = [p.getLinkStates(b, WHEEL_JOINTS.tolist()) for b in bodies]
-        self.pos[idx], self.quat[idx] = [x[0] for x in base], [x[1] for x in base]
-        self.lin_w[idx], self.ang_w[idx] = [x[0] for x in vel], [x[1] for x in vel]
-        q_qd_tau = np.array([(r[0], r[1], r[3]) for r in joints])                 # (n, 3, 16)
-        self.q[idx], self.qd[idx] = q_qd_tau[:, 0], q_qd_tau[:, 1]
-        self.tau[idx[:, None], WHEEL_JOINTS] = q_qd_tau[:, 2, WHEEL_JOINTS]    # the velocity motors' torque
-        self.wheel_w[idx] = [[link[0] for link in r] for r in wheels]
-        self.ground[idx], self.table_c[idx], self.front_force[idx] = False, False, 0.0
-        if contacts:
-            self._read_contacts(idx)
-        self._derive_state()
 
-    def _read_contacts(self, idx):
-        """Ground and table contacts of robots idx, from one getContactPoints call for the world,
-        and the front wheels' normal force on the ground (of the last physics step)."""
-        # rows (body A, body B, link A, link B, normal force), one pass; ids read both ways
-        rows = np.array([cp[1:5] + cp[9:10] for cp in self.p.getContactPoints()]).reshape(-1, 5)
-        c, force = rows[:, :4].astype(np.int64), rows[:, 4]
-        for body, other, link in ((c[:, 0], c[:, 1], c[:, 2]), (c[:, 1], c[:, 0], c[:, 3])):
-            robot = self.robot_of[body]                                      # -1: not a robot
-            wanted = (robot >= 0) & np.isin(robot, idx)
-            robot, other, link, f = robot[wanted], other[wanted], link[wanted], force[wanted]
-            on_ground = np.isin(other, self.grounds)
-            self.ground[robot[on_ground], link[on_ground] + 1] = True
-            self.table_c[robot[other == self.tables[robot]]] = True
-            front = on_ground & np.isin(link, FRONT_WHEELS)
-            np.add.at(self.front_force, robot[front], f[front])
+class Pushes:
+    """A part of World (Sec. III-C): random pushes (legged_gym's base-velocity kicks) and the
+    timed push in the stand-up's critical phase. Their own random stream: switching them on
+    leaves every other draw as it was."""
 
-    def _derive_state(self):
-        """Base-frame quantities, alpha, contact flags and phi(s) of the current state."""
-        self.rot = rot_matrix(self.quat)                                     # (n, 3, 3)
-        rt = self.rot.transpose(0, 2, 1)                                     # base-from-world
-        self.lin_b = np.einsum("nij,nj->ni", rt, self.lin_w)                 # (n, 3)
-        self.ang_b = np.einsum("nij,nj->ni", rt, self.ang_w)
-        self.grav_b = -self.rot[:, 2, :]                                     # R^T (0, 0, -1)
-        self.height = self.pos[:, 2] - self.ground_height(self.pos[:, :2])   # (n,) above the ground below
-        self.wheel_b = np.einsum("nij,nkj->nki", rt, self.wheel_w - self.pos[:, None]).reshape(self.n, 12)
-        self.alpha = alpha_angle(self.rot)
-        self.base_c, self.leg_c = self.ground[:, TRUNK_COLS].any(1), self.ground[:, LEG_COLS].any(1)
-        self.front_c = self.ground[:, FRONT_WHEELS + 1].any(1)       # f: a front wheel on the ground
-        # s: alpha < 15 deg, not f, and on the hind WHEELS: a thigh or shank on the ground is
-        # kneeling, from which the robot cannot sit down
-        self.standing = (self.alpha < STAND_ALPHA) & ~self.front_c & ~self.leg_c
-        self.phi = phi(self.height, self.quat, self.lin_b, self.ang_b, self.q, self.qd, self.wheel_b)
+    def _allocate_pushes(self):
+        n = self.n
+        self.push_every = int(round(self.cfg.disturb.push_interval_s / self.dt))
+        self.pushed, self.timed_armed = np.zeros((2, n), bool)
+        self.next_push, self.alpha_prev = np.zeros(n, int), np.zeros(n)
+
+    def _reset_pushes(self, idx):
+        """The first random push at a random step of the first interval: robots kicked out of phase."""
+        self.pushed[idx] = False
+        self.alpha_prev[idx] = self.alpha[idx]
+        self.next_push[idx] = self.push_rng.integers(1, self.push_every + 1, len(idx))
+        self.timed_armed[idx] = self.push_rng.random(len(idx)) < self.cfg.disturb.timed_push_prob
+
+    def _pushes(self):
+        """Sec. III-C: random kicks every push_interval_s, and the timed kick of _timed_pushes."""
+        cfg, u = self.cfg, self.push_rng.uniform
+        if cfg.disturb.pushes:                           # legged_gym: a random horizontal velocity change
+            kick = self.ep_step == self.next_push
+            self.next_push[kick] += self.push_every
+            for robot in np.flatnonzero(kick):
+                self._kick(robot, np.append(u(-cfg.disturb.push_vel, cfg.disturb.push_vel, 2), 0.0))
+        if cfg.disturb.timed_pushes:
+            self._timed_pushes()
+        self.alpha_prev = self.alpha.copy()
+
+    def _timed_pushes(self):
+        """Sec. III-C's timed push, once in an armed stand-up episode (timed_push_prob): while
+        alpha falls from timed_push_alpha_deg to timed_push_alpha_min_deg (the trunk rising
+        towards balance; never at step 0), a kick of timed_push_vel backwards, along the rise:
+        the way that can tip the robot onto its back, a fall that ends the episode (a kick
+        forwards can only set it back on four wheels)."""
+        cfg, deg = self.cfg, np.degrees(self.alpha)
+        rising = (self.tasks == TASK_STANDUP) & (self.ep_step > 0) & (self.ep_step >= self.prefix) & \
+            (self.ep_step < self.sit_step) & (self.alpha < self.alpha_prev)
+        band = (deg > cfg.disturb.timed_push_alpha_min_deg) & (deg < cfg.disturb.timed_push_alpha_deg)
+        crit = rising & band & self.timed_armed & ~self.pushed
+        self.pushed |= crit
+        for robot in np.flatnonzero(crit):
+            heading = self.rot[robot, :2, 0] / max(np.linalg.norm(self.rot[robot, :2, 0]), 1e-6)
+            self._kick(robot, np.append(-cfg.disturb.timed_push_vel * heading, 0.0))
+
+    def _kick(self, robot, dv):
+        """Add dv (world frame, m/s) to a robot's base velocity."""
+        self.p.resetBaseVelocity(self.bodies[robot], (self.lin_w[robot] + dv).tolist(), self.ang_w[robot].tolist())
+
+
+class DriveModel:
+    """A part of World (Sec. III-C): the leg drives' stand-in for the paper's actuator network.
+    Each leg target reaches its drive actuator_latency_steps physics steps late (the bus), the
+    drive's PD runs on fresh q, qd and its torque follows through a first-order lag
+    (actuator_tau_s); with actuator_saturation_nm > 0 it also follows an electric motor's
+    torque-speed curve (torque_speed_clip). A delay inside the PD loop instead shook a standing
+    robot's legs (EXPERIMENTS.md#drive-in-the-loop). Episodes take it with drive_share."""
+
+    def _allocate_drive(self):
+        n, cfg = self.n, self.cfg.control
+        self.drive_hist = np.tile(Q0_LEG, (cfg.actuator_latency_steps + 1, n, 1))   # targets, newest first
+        self.drive_tau = np.zeros((n, 12))
+        self.drive_on = np.ones(n, bool)                # this episode with the drive model
+
+    def _reset_drive(self, idx):
+        self.drive_tau[idx] = 0.0
+        self.drive_hist[:, idx] = Q0_LEG                # the drive holds the default pose's target
+        self.drive_on[idx] = self.drive_rng.random(len(idx)) < self.cfg.control.drive_share   # all at 1
+
+    def _drive_target(self, q_target):
+        """The target the drive sees this physics step: the one sent latency steps ago. (n, L)"""
+        self.drive_hist = np.concatenate([q_target[None], self.drive_hist[:-1]])
+        return np.where(self.drive_on[:, None], self.drive_hist[-1], q_target)
+
+    def _drive_torque(self, tau, qd):
+        """The drive's torque: its PD's tau through the lag, and the torque-speed curve. (n, L)"""
+        cfg = self.cfg.control
+        gain = self.PHYS_DT / (cfg.actuator_tau_s + self.PHYS_DT)
+        self.drive_tau = self.drive_tau + gain * (tau - self.drive_tau)
+        drive = self.drive_tau if cfg.actuator_saturation_nm <= 0 else torque_speed_clip(
+            self.drive_tau, qd, cfg.actuator_saturation_nm, cfg.actuator_speed_rad_s, cfg.leg_torque_limit)
+        return np.where(self.drive_on[:, None], drive, tau)
+
+
+class World(Scene, RoughTerrain, Pushes, DriveModel):
+    """n robots (global indices ids, tasks TASK_*) in one DIRECT world."""
+
+    PHYS_DT, DECIMATION = 0.005, 4                           # legged_gym sim dt, decimation
+
+    def __init__(self, cfg: EnvConfig, ids, tasks, seed):
+        self.cfg, self.ids, self.tasks = cfg, np.asarray(ids), np.asarray(tasks)
+        self.task_style = TASK_STYLE[self.tasks]                  # (n,) outside prefix and sit
+        self.rng = np.random.default_rng(seed)
+        # the pushes' own stream: switching them on leaves every other draw as it was
+        self.push_rng, terrain_rng, self.drive_rng = (np.random.default_rng(s) for s in
+                                                      np.random.SeedSequence(seed).spawn(3))
+        self.n, self.dt = len(ids), self.PHYS_DT * self.DECIMATION
+        # the configured durations in policy steps
+        self.max_steps = int(round(cfg.tasks.episode_s / self.dt))
+        self.resample_every = int(round(cfg.commands.cmd_resample_s / self.dt))
+        self.p = Bullet()
+        self.terrain, self.level = None, np.zeros(self.n, int)      # level: of the walk robots' tiles
+        self._build_scene()
+        self._allocate_state()
+        if cfg.terrain.on:
+            self._build_terrain(terrain_rng)
+        # init_frames: task -> (frames (F, C), prob) of reference-state init
+        self.init_frames = {}
+        # CPU seconds in stepSimulation, the leg PD loop, the state read, all of step (bench)
+        self.timers = {name: CpuTimer() for name in ("sim", "busy", "pd", "read")}
+
+    def _allocate_state(self):
+        """Per-robot episode variables (steps counted from the episode start) and the state as
+        read from Bullet, all zero; ground[i, 1 + j]: link j of robot i touches the ground (0: base)."""
+        n = self.n
+        self.ep_step, self.sit_step, self.prefix, self.stand_steps = np.zeros((4, n), int)
+        self.over_steps = np.zeros(n, int)              # policy steps in a row beyond a velocity limit
+        self.stood, self.table_c = np.zeros((2, n), bool)
+        self.cmd_base, self.goal_x, self.table_x = np.zeros((n, 3)), np.zeros(n), np.zeros((n, 2))
+        self.last_a, self.qd_prev, self.tau = np.zeros((3, n, 16))
+        self._allocate_pushes()
+        self._allocate_drive()
+        self.pos, self.lin_w, self.ang_w = np.zeros((3, n, 3))              # world frame
+        self.quat = np.zeros((n, 4))                                         # xyzw
+        self.q, self.qd, self.wheel_w = np.zeros((n, 16)), np.zeros((n, 16)), np.zeros((n, 4, 3))
+        self.ground = np.zeros((n, 17), bool)
+        self.front_force = np.zeros(n)                                       # N, both front wheels
 
     # ----------------------------------------------------------------- what a robot sees
     def _style(self, ep_step):
@@ -843,16 +968,13 @@ class World:
             self._reset_robot(robot)
         idx = np.asarray(idx, dtype=int)
         self.ep_step[idx] = self.stand_steps[idx] = self.over_steps[idx] = 0
-        self.stood[idx] = self.pushed[idx] = False
-        self.last_a[idx] = self.drive_tau[idx] = self.tau[idx] = 0.0
-        self.drive_hist[:, idx] = Q0_LEG                # the drive holds the default pose's target
+        self.stood[idx] = False
+        self.last_a[idx] = self.tau[idx] = 0.0
         self._sample_commands(idx)
         self._read(idx, contacts=False)                 # contacts of a teleported body are stale
-        self.qd_prev[idx], self.alpha_prev[idx] = self.qd[idx], self.alpha[idx]
-        # the first random push at a random step of the first interval: robots kicked out of phase
-        self.next_push[idx] = self.push_rng.integers(1, self.push_every + 1, len(idx))
-        self.timed_armed[idx] = self.push_rng.random(len(idx)) < self.cfg.disturb.timed_push_prob
-        self.drive_on[idx] = self.drive_rng.random(len(idx)) < self.cfg.control.drive_share   # all at share 1
+        self.qd_prev[idx] = self.qd[idx]
+        self._reset_pushes(idx)
+        self._reset_drive(idx)
         return self._obs()
 
     def _reset_robot(self, robot):
@@ -880,18 +1002,6 @@ class World:
             q = Q0 + r.uniform(-1, 1, 16) * self.cfg.tasks.reset_joint_noise * IS_LEG
             lin, ang = r.uniform(-1, 1, (2, 3)) * self.cfg.tasks.reset_vel_noise
         return from_frame, (quat, z, q, qd, lin, ang)
-
-    def _place(self, robot, quat, z, q, qd, lin, ang):
-        """Teleport a robot: pose, joints, then up to base height z or 5 mm wheel clearance."""
-        p, body, origin = self.p, self.bodies[robot], self.origin[robot]
-        p.resetBasePositionAndOrientation(body, origin + [0, 0, 2], quat)
-        p.resetJointStatesMultiDof(body, ALL_JOINTS, [[v] for v in q], [[v] for v in qd])
-        # lift the base so that the lowest wheel starts 5 mm above the ground (the highest bump
-        # within 1 m on terrain)
-        wheel_z = min(link[0][2] for link in p.getLinkStates(body, WHEEL_JOINTS.tolist(), 0, 1))
-        z = max(z, 2 - wheel_z + WHEEL_RADIUS + 0.005) + self.highest_ground_near(origin[:2])
-        p.resetBasePositionAndOrientation(body, origin + [0, 0, z], quat)
-        p.resetBaseVelocity(body, lin, ang)
 
     def _randomize_dynamics(self, robot):
         """The episode's wheel friction and base payload (fixed values unless randomized)."""
@@ -961,65 +1071,26 @@ class World:
         return Transition(actions=a, nonfinite=~finite.all(1), ep_step=ep_step, style=self._style(ep_step),
                           prefix=ep_step < self.prefix, phi=self.phi.copy())  # phi(s_t)
 
-    def _pushes(self):
-        """Sec. III-C: random kicks every push_interval_s, and the timed kick of _timed_pushes."""
-        cfg, u = self.cfg, self.push_rng.uniform
-        if cfg.disturb.pushes:                           # legged_gym: a random horizontal velocity change
-            kick = self.ep_step == self.next_push
-            self.next_push[kick] += self.push_every
-            for robot in np.flatnonzero(kick):
-                self._kick(robot, np.append(u(-cfg.disturb.push_vel, cfg.disturb.push_vel, 2), 0.0))
-        if cfg.disturb.timed_pushes:
-            self._timed_pushes()
-        self.alpha_prev = self.alpha.copy()
-
-    def _timed_pushes(self):
-        """Sec. III-C's timed push, once in an armed stand-up episode (timed_push_prob): while
-        alpha falls from timed_push_alpha_deg to timed_push_alpha_min_deg (the trunk rising
-        towards balance; never at step 0), a kick of timed_push_vel backwards, along the rise:
-        the way that can tip the robot onto its back, a fall that ends the episode (a kick
-        forwards can only set it back on four wheels)."""
-        cfg, deg = self.cfg, np.degrees(self.alpha)
-        rising = (self.tasks == TASK_STANDUP) & (self.ep_step > 0) & (self.ep_step >= self.prefix) & \
-            (self.ep_step < self.sit_step) & (self.alpha < self.alpha_prev)
-        band = (deg > cfg.disturb.timed_push_alpha_min_deg) & (deg < cfg.disturb.timed_push_alpha_deg)
-        crit = rising & band & self.timed_armed & ~self.pushed
-        self.pushed |= crit
-        for robot in np.flatnonzero(crit):
-            heading = self.rot[robot, :2, 0] / max(np.linalg.norm(self.rot[robot, :2, 0]), 1e-6)
-            self._kick(robot, np.append(-cfg.disturb.timed_push_vel * heading, 0.0))
-
-    def _kick(self, robot, dv):
-        """Add dv (world frame, m/s) to a robot's base velocity."""
-        self.p.resetBaseVelocity(self.bodies[robot], (self.lin_w[robot] + dv).tolist(), self.ang_w[robot].tolist())
-
     def _physics(self, a):
         """Wheel velocity targets, then DECIMATION physics steps, each after the leg PD. a: (n, A)"""
-        cfg, p, bodies = self.cfg, self.p, self.bodies
-        legs, lim = LEG_JOINTS.tolist(), cfg.control.leg_torque_limit
-        q_target = Q0_LEG + cfg.control.action_scale * a[:, LEG_JOINTS]                   # (n, L)
-        for body, wheel_vel in zip(bodies, (cfg.control.wheel_vel_scale * a[:, WHEEL_JOINTS]).tolist()):
+        cfg, p, bodies = self.cfg.control, self.p, self.bodies
+        legs, lim = LEG_JOINTS.tolist(), cfg.leg_torque_limit
+        q_target = Q0_LEG + cfg.action_scale * a[:, LEG_JOINTS]                   # (n, L)
+        for body, wheel_vel in zip(bodies, (cfg.wheel_vel_scale * a[:, WHEEL_JOINTS]).tolist()):
             p.setJointMotorControlArray(body, WHEEL_JOINTS.tolist(), pb.VELOCITY_CONTROL,
-                                        targetVelocities=wheel_vel, forces=[cfg.control.wheel_torque_limit] * 4)
+                                        targetVelocities=wheel_vel, forces=[cfg.wheel_torque_limit] * 4)
         get, put, simulate = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation
         sim_timer = self.timer("sim")
-        gain = self.PHYS_DT / (cfg.control.actuator_tau_s + self.PHYS_DT)
         for i in range(self.DECIMATION):
             if i == 0:      # the state _read at the end of the last step (a push moves the base only)
                 q, qd = self.q[:, LEG_JOINTS], self.qd[:, LEG_JOINTS]
             else:
                 q, qd = np.array([tuple(zip(*get(b, legs)))[:2] for b in bodies]).transpose(1, 0, 2)
-            target = q_target
-            if cfg.control.actuator_model:   # drive stand-in: the target reaches the drive latency steps late
-                self.drive_hist = np.concatenate([q_target[None], self.drive_hist[:-1]])
-                target = np.where(self.drive_on[:, None], self.drive_hist[-1], q_target)
+            target = self._drive_target(q_target) if cfg.actuator_model else q_target
             # tau = kp (q0 + 0.5 a - q) - kd qd, clipped to the drive's limit
-            tau = np.clip(cfg.control.kp * (target - q) - cfg.control.kd * qd, -lim, lim)
-            if cfg.control.actuator_model:   # the drive's PD runs on its own fresh q, qd; its torque lags
-                self.drive_tau = self.drive_tau + gain * (tau - self.drive_tau)
-                drive = self.drive_tau if cfg.control.actuator_saturation_nm <= 0 else torque_speed_clip(
-                    self.drive_tau, qd, cfg.control.actuator_saturation_nm, cfg.control.actuator_speed_rad_s, lim)
-                tau = np.where(self.drive_on[:, None], drive, tau)
+            tau = np.clip(cfg.kp * (target - q) - cfg.kd * qd, -lim, lim)
+            if cfg.actuator_model:
+                tau = self._drive_torque(tau, qd)
             for body, body_tau in zip(bodies, tau.tolist()):
                 put(body, legs, pb.TORQUE_CONTROL, forces=body_tau)
             with sim_timer:
@@ -1166,29 +1237,6 @@ class World:
     def configure(self, changes: dict):
         """Settings a schedule changes between iterations (SCHEDULABLE), read live from cfg."""
         self.cfg = with_settings(self.cfg, **regrouped(changes))
-
-    def frames(self):
-        """The current state as motion-clip frames, columns in FRAME_SLICES order. (n, C)"""
-        return np.concatenate([self.pos - self.origin, self.quat, self.q, self.lin_b, self.ang_b, self.qd,
-                               self.wheel_b], 1)
-
-    def render(self, idx, width, height, camera):
-        """uint8 (height, width, 3) images, a camera following each robot of idx."""
-        p, images = self.p, []
-        proj = p.computeProjectionMatrixFOV(60, width / height, 0.05, 30)
-        for robot in idx:
-            view = p.computeViewMatrixFromYawPitchRoll(self.pos[robot].tolist(), camera["distance"],
-                                                       camera["yaw"], camera["pitch"], 0, 2)
-            img = p.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER)[2]
-            images.append(np.asarray(img, dtype=np.uint8).reshape(height, width, 4)[..., :3].copy())
-        return images
-
-    def timing(self):
-        """CPU seconds so far, for `bench`."""
-        return {f"{name}_s": timer.seconds for name, timer in self.timers.items()}
-
-    def close(self):
-        pb.disconnect(self.p.cid)
 
 
 def build_worlds(cfg, specs, who):
