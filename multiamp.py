@@ -221,7 +221,7 @@ class NonFiniteError(RuntimeError):
 
 def full_env(env: dict = None) -> dict:
     """EnvConfig's groups (group -> {name: value}) with env's on top, as config.json holds them."""
-    from env_aow import GROUPS, env_config
+    from aow_config import GROUPS, env_config
     try:
         return {k: v for k, v in asdict(env_config(**(env or {}))).items() if k in GROUPS}
     except ValueError as err:
@@ -322,7 +322,7 @@ def check_schedule(cfg: TrainConfig) -> None:
     """Every entry of the schedule: an iteration >= 1, a setting the env reads live, a value
     of the setting's type, a ramp of two numbers ending later. The env settings it makes at
     each of its iterations are checked by env_aow.check_config (build_aow)."""
-    from env_aow import SCHEDULABLE
+    from aow_config import SCHEDULABLE
     for it, changes in cfg.schedule.items():
         if type(it) is not int or it < 0:
             raise ConfigError(f"schedule: iteration {it!r} must be an int >= 0")
@@ -348,7 +348,7 @@ def apply_schedule(env, cfg: TrainConfig, it: int) -> dict:
         return {}
     settings = all_settings(cfg)
     values = {key: settings[key] for changes in cfg.schedule.values() for key in changes}
-    from env_aow import scheduled
+    from aow_config import scheduled
     values.update(scheduled(cfg.schedule, it))
     env.configure({key[4:]: value for key, value in values.items()})
     out = {}
@@ -724,7 +724,7 @@ def config_from_dict(d: dict) -> TrainConfig:
         ppo = ppo_config_from_dict(d["ppo"])
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    from env_aow import upgrade_settings
+    from aow_config import upgrade_settings
     try:
         env, schedule = upgrade_settings(d.get("env", {}))
     except ValueError as err:
@@ -779,7 +779,8 @@ def check_tasks(cfg: TrainConfig, task_names, style_names):
 
 def build_aow(cfg: TrainConfig):
     """The batched AoW environment and its samplers, after every check that can fail."""
-    from env_aow import AowEnv, check_config, env_config, regrouped, scheduled, with_settings
+    from aow_config import check_config, env_config, regrouped, scheduled, with_settings
+    from env_aow import AowEnv
     check_tasks(cfg, AowEnv.TASK_NAMES, AowEnv.STYLE_NAMES)
     try:                              # an unknown or impossible env setting, named
         env_cfg = env_config(**cfg.env, num_envs=cfg.num_envs, seed=cfg.seed, task_weights=tuple(cfg.task_weights))

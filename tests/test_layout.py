@@ -17,12 +17,13 @@ THIRD_PARTY = {
     "ppo.py": {"torch"},
     "discriminator.py": {"torch"},
     "motion_data.py": {"numpy", "torch"},
-    "env_aow.py": {"numpy", "torch", "pybullet", "pybullet_data", "motion_data", "workers"},
+    "env_aow.py": {"numpy", "torch", "pybullet", "pybullet_data", "motion_data", "workers", "aow_config"},
+    "aow_config.py": {"numpy", "motion_data"},
     "workers.py": {"numpy"},
     "evaluate.py": {"numpy", "torch", "pybullet", "matplotlib", "PIL", "onnx", "env_aow", "ppo", "motion_data",
                     "style_fidelity"},
     "style_fidelity.py": {"numpy", "torch", "motion_data"},
-    "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "ppo", "discriminator", "motion_data",
+    "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "aow_config", "ppo", "discriminator", "motion_data",
                     "evaluate"},
 }
 
