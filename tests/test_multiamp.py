@@ -370,8 +370,8 @@ def test_smoke_preset_trains_resumes_evaluates_and_plays(tmp_path):
     # config.json records what ran: PPO's seed is the run's, every env setting is there
     ran = json.loads((run_dir / "config.json").read_text())
     assert ran["seed"] == ran["ppo"]["seed"] == 1 and ran["preset"] == "smoke"
-    assert ran["env"]["num_workers"] == 1 and ran["env"]["kp"] == 80.0
-    assert ran["env"]["weights"]["dof_acc"] == -2.5e-7
+    assert ran["env"]["sim"]["num_workers"] == 1 and ran["env"]["control"]["kp"] == 80.0
+    assert ran["env"]["rewards"]["dof_acc"] == -2.5e-7
     assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["iteration"] == 3
 
     # a second `train` on the same run refuses to overwrite it ...
