@@ -369,12 +369,9 @@ def _check_ranges(clip: Clip, st: MotionSettings) -> None:
                        f"{w0 + 3 * i}-{w0 + 3 * i + 2}|", "m", "max_wheel_reach")
 
 
-def load_clip(path, layout: str = "auto", settings: MotionSettings = SETTINGS) -> Clip:
-    """Read and validate one motion file. layout: "aow" (57 columns), "public" (19 columns,
-    pose only) or "auto" (decided by the first row's length). Raises MotionFileError."""
+def _read_json(path) -> dict:
+    """A motion file's JSON object with its three keys and a list of rows; MotionFileError else."""
     f = str(path)
-    if layout not in ("auto", *LAYOUT_DIMS):
-        raise ValueError(f"layout must be 'auto', 'aow' or 'public', got {layout!r}")
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as e:                 # missing, a folder, no permission: field "file"
@@ -393,13 +390,13 @@ def load_clip(path, layout: str = "auto", settings: MotionSettings = SETTINGS) -
         if key not in data:
             raise MotionFileError(f, key, "missing key (needed: LoopMode, FrameDuration, "
                                   "Frames; optional: MotionWeight)")
-    rows = data["Frames"]
-    if not isinstance(rows, list):
-        raise MotionFileError(f, "Frames", f"must be a list of rows, got {type(rows).__name__}")
-    if layout == "auto":
-        # a first row of any other length is reported against our own 57 columns
-        first_len = len(rows[0]) if rows and isinstance(rows[0], list) else None
-        layout = "public" if first_len == PUBLIC_DIM else "aow"
+    if not isinstance(data["Frames"], list):
+        raise MotionFileError(f, "Frames", f"must be a list of rows, got {type(data['Frames']).__name__}")
+    return data
+
+
+def _check_rows(f: str, rows: list, layout: str) -> None:
+    """Every row a list of len(layout) numbers of float64 range; MotionFileError naming the frame."""
     cols = LAYOUT_DIMS[layout]
     for k, row in enumerate(rows):
         if not isinstance(row, list):
@@ -414,6 +411,22 @@ def load_clip(path, layout: str = "auto", settings: MotionSettings = SETTINGS) -
             if not _is_number(x) or (isinstance(x, int) and abs(x) > 1e308):
                 raise MotionFileError(f, "Frames", f"column {c} is {x!r}, not a number "
                                       f"(of float64 range)", frame=k)
+
+
+def load_clip(path, layout: str = "auto", settings: MotionSettings = SETTINGS) -> Clip:
+    """Read and validate one motion file. layout: "aow" (57 columns), "public" (19 columns,
+    pose only) or "auto" (decided by the first row's length). Raises MotionFileError."""
+    f = str(path)
+    if layout not in ("auto", *LAYOUT_DIMS):
+        raise ValueError(f"layout must be 'auto', 'aow' or 'public', got {layout!r}")
+    data = _read_json(path)
+    rows = data["Frames"]
+    if layout == "auto":
+        # a first row of any other length is reported against our own 57 columns
+        first_len = len(rows[0]) if rows and isinstance(rows[0], list) else None
+        layout = "public" if first_len == PUBLIC_DIM else "aow"
+    cols = LAYOUT_DIMS[layout]
+    _check_rows(f, rows, layout)
     clip = Clip(name=f, frames=np.array(rows, dtype=np.float64).reshape(len(rows), cols),
                 frame_duration=data["FrameDuration"], loop_mode=data["LoopMode"],
                 weight=data.get("MotionWeight", settings.default_weight), layout=layout)

@@ -93,17 +93,29 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     # Alg. 1 lines 3-4: n style buffers B^i and n discriminators D^i; none for a data-free style (II-D)
     discs = MultiStyleDiscriminators(names, samplers, env.phi_dim, cfg.disc, device)
     ckpt_path = run_dir / "checkpoint.pt"
-    start = saved = load_checkpoint(ckpt_path, agent, discs, samplers) if resume else 0
+    start = load_checkpoint(ckpt_path, agent, discs, samplers) if resume else 0
     (run_dir / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
     logger = Logger(run_dir, keep_until=start if resume else None)
     from tqdm import tqdm           # the bar: iteration, rate, ETA, steps/s, mean reward
     bar = tqdm(total=cfg.iterations, initial=start, disable=not progress, desc="multiamp")
     apply_schedule(env, cfg, start)         # the first episodes too (the drive model is drawn at reset)
     obs = env.reset().to(device)                                            # (N, O)
-    it, metrics = start, {}
     interrupted, restore_signals = catch_stop_signals()
     try:
-        # Alg. 1 line 6: while not done
+        metrics = train_loop(env, agent, discs, obs, cfg, start, ckpt_path, samplers, logger, bar, interrupted)
+    finally:
+        bar.close()
+        logger.close()
+        restore_signals()
+    return agent, discs, metrics
+
+
+def train_loop(env, agent, discs, obs, cfg: TrainConfig, start: int, ckpt_path: Path, samplers, logger,
+               bar, interrupted) -> dict:
+    """Alg. 1 line 6, while not done: iterations from start, each logged; a checkpoint every
+    save_every, at the end and when a stop signal came. -> the last iteration's metrics"""
+    it, metrics, saved = start, {}, start
+    try:
         for it in range(start, cfg.iterations):
             obs, metrics = iteration(env, agent, discs, obs, cfg, it)
             logger.write(metrics)
@@ -122,11 +134,7 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     except BaseException as err:       # a crash, a NaN, a dead worker or a second Ctrl-C
         say_where_it_stopped(err, it, ckpt_path, saved)
         raise
-    finally:
-        bar.close()
-        logger.close()
-        restore_signals()
-    return agent, discs, metrics
+    return metrics
 
 
 def iteration(env, agent, discs, obs, cfg: TrainConfig, it: int):
