@@ -39,8 +39,8 @@ eval: $(STAMP)  ## the skills table of runs/$(RUN)/checkpoint.pt -> runs/$(RUN)/
 play: $(STAMP)  ## render runs/$(RUN) through walk, duck, stand, drive, sit -> play.gif, curves, policy.pt (GUI=1: live window)
 	$(PY) evaluate.py play --run-name $(RUN) $(if $(GUI),--gui) $(ARGS)
 
-bench: $(STAMP)  ## measure simulation throughput of the batched environment
-	$(PY) env_aow.py bench $(ARGS)
+bench: $(STAMP)  ## simulation throughput of the batched env (ARGS=train: what each training iteration costs)
+	$(PY) bench.py $(ARGS)
 
 $(VENV)/.bench-installed: tests/requirements-bench.txt $(STAMP)
 	$(PY) -m pip install --disable-pip-version-check -q -r tests/requirements-bench.txt

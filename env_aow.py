@@ -1021,38 +1021,3 @@ class AowEnv(WorkerPool):
         for world in self.worlds:
             world.close()
         self.worlds = []
-
-
-def bench(sizes=(64, 256), steps=100, action_std=0.5, **settings):
-    """Policy steps/s, random actions, all cores, EnvConfig's defaults and settings (bench
-    --terrain: terrain=True). step_share: CPU time in stepSimulation / in World.step. The
-    CPU-time rate: the wall-clock rate with the cores to ourselves."""
-    for n in sizes:
-        env = AowEnv(env_config(num_envs=n, **settings))
-        gen, _ = torch.Generator().manual_seed(0), env.reset()
-        act = lambda: action_std * torch.randn(n, NUM_ACTIONS, generator=gen)  # noqa: E731
-        for _ in range(10):                                              # warm-up, first resets
-            env.step(act())
-        start, t0 = env._call("timing"), time.perf_counter()
-        dones = sum(int(env.step(act())[2].sum()) for _ in range(steps))
-        rate, end = n * steps / (time.perf_counter() - t0), env._call("timing")
-        sim, busy, pd, read = ([stop[key] - begin[key] for stop, begin in zip(end, start)]
-                               for key in ("sim_s", "busy_s", "pd_s", "read_s"))
-        cpu_rate = n * steps / max(sum(busy[i] for i in worlds) for worlds in env.worlds_of_worker)
-        share = lambda x: sum(x) / sum(busy)                            # noqa: E731
-        print(f"robots={n} workers={env.cfg.sim.num_workers} worlds={len(env.robots_of_world)} {settings or ''}: "
-              f"policy steps/s "
-              f"{rate:.0f} (CPU-time rate {cpu_rate:.0f}), step_share {share(sim):.3f}, "
-              f"dones per robot-step {dones / (n * steps):.4f}\n  worker time: stepSimulation "
-              f"{share(sim):.0%}, leg PD reads/writes {share(pd) - share(sim):.0%}, state read "
-              f"{share(read):.0%}, rewards/obs/resets {1 - share(pd) - share(read):.0%}")
-        env.close()
-    print(f"bench: policy_steps_per_s={rate:.1f} step_share={sum(sim) / sum(busy):.3f} robots={n} "
-          f"workers={env.cfg.sim.num_workers}")
-
-
-if __name__ == "__main__":
-    if sys.argv[1:2] != ["bench"]:  # default: 64 and 256 robots, one worker per core
-        sys.exit("usage: python env_aow.py bench [robots ...] [--terrain]")
-    bench(tuple(int(a) for a in sys.argv[2:] if a != "--terrain") or (64, 256),
-          **({"terrain": True} if "--terrain" in sys.argv else {}))

@@ -65,14 +65,15 @@ CALM = {"pushes": False, "timed_pushes": False, "randomize_friction": False, "ra
 
 
 def env_config(config: dict, **env_overrides) -> "env_aow.EnvConfig":
-    """The run's env settings as its schedule leaves them at its last iteration, another run's
-    robot (robustness --robot-of), CALM, then the overrides (by name, env_aow.with_settings)."""
+    """The run's env settings as its schedule ends (every ramp done: the robot the preset
+    trains for, whatever iteration a checkpoint is of), another run's robot (robustness
+    --robot-of), CALM, then the overrides (by name, env_aow.with_settings)."""
     try:
         env, schedule = env_aow.upgrade_settings(config["env"])
     except ValueError as err:
         raise EvalError(str(err)) from None
     schedule.update(config.get("schedule", {}))
-    final = {key[4:]: value for key, value in env_aow.scheduled(schedule, config.get("iterations", 0)).items()}
+    final = {key[4:]: value for key, value in env_aow.scheduled(schedule, math.inf).items()}
     cfg = env_aow.with_settings(env_aow.env_config(**env), **env_aow.regrouped(final))
     cfg = env_aow.with_settings(cfg, **{**config.get("robot", {}), **CALM, **env_overrides})
     cfg.sim.num_workers = min(cfg.sim.num_workers, cfg.num_envs)
