@@ -168,6 +168,7 @@ Rewards = dataclasses.make_dataclass("Rewards", [(name, float, field(default=row
 @dataclass
 class Sim:
     """Bullet and the worker processes."""
+    substeps: int = 4                       # physics steps per 0.02 s policy step: legged_gym's 200 Hz
     solver_iterations: int = 20             # chosen: fewer let the robot sag
     wheel_friction: float = 1.0             # chosen, x ground 1.0: Bullet's 0.5 x 0.5 lets the legs splay
     robots_per_world: int = 32              # chosen: Bullet's solver slows past ~32 per world
@@ -336,6 +337,7 @@ def check_config(cfg: EnvConfig) -> None:
                       + cfg.tasks.sit_time_s[1] + cfg.tasks.sit_buffer_s >= cfg.tasks.episode_s,
                       "walk prefix + sit time + buffer >= episode_s"),
                      (cfg.tasks.sit_buffer_s < 0, "sit_buffer_s must be >= 0"),
+                     (cfg.sim.substeps < 1, "substeps must be >= 1"),
                      (cfg.control.leg_speed_cap < 0, "leg_speed_cap must be >= 0 (0: Bullet's own 100 rad/s)"),
                      (cfg.tasks.hop_limit_m < 0, "hop_limit_m must be >= 0 (0: off)"),
                      (cfg.disturb.push_interval_s < 0.02, "push_interval_s must be at least one policy step (0.02 s)"),

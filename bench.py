@@ -5,6 +5,8 @@ Paper: Vollenweider et al., arXiv:2203.14912, simulate 4096 robots of Sec. III o
   - `python bench.py [robots ...] [--terrain]`: policy steps per second of the batched env
     (env_aow.AowEnv) at random actions, and where a worker's time goes (stepSimulation, the
     leg PD loop, the state read, rewards, observations and resets).
+  - `python bench.py physics`: the robot at 200 Hz x 4 and 100 Hz x 2 physics steps per policy
+    step: standing still on four wheels, a drop from 0.3 m, rolling at 1 m/s.
   - `python bench.py train [--iterations K] [--late IT] [--robots N]`: K iterations of
     Algorithm 1 (multiamp.iteration) from iteration 0 and K from iteration IT (its schedule:
     the drive model, the joint-velocity termination and the terrain on), each split into each
@@ -129,6 +131,71 @@ def format_split(rows: list) -> str:
     return "\n".join(lines)
 
 
+# ---------------------------------------------------------------- the physics step, on the robot
+def one_robot(substeps: int, **settings):
+    """One walk robot in this process (num_workers 0), its world, no reset noise."""
+    from env_aow import AowEnv, env_config
+    env = AowEnv(env_config(num_envs=1, num_workers=0, task_weights=(1.0, 0.0, 0.0), substeps=substeps,
+                            reset_joint_noise=0.0, reset_vel_noise=0.0, **settings))
+    env.reset()
+    return env, env.worlds[0]
+
+
+def still_on_four_wheels(substeps: int) -> dict:
+    """2 s of zero actions from the default pose: the base's height and its sway in the last s."""
+    env, w = one_robot(substeps)
+    heights = [float(w.height[0]) for _ in range(100) if env.step(torch.zeros(1, 16))]
+    env.close()
+    return {"height_m": float(np.mean(heights[50:])), "sway_mm": 1e3 * float(np.std(heights[50:]))}
+
+
+def drop(substeps: int, height_m: float = 0.3) -> dict:
+    """Zero actions after a drop from height_m above the resting pose, 1.5 s: the front wheels'
+    peak normal force over every physics step (the env reads contacts once a policy step), the
+    lowest base and the base at the end."""
+    from env_aow import FRONT_WHEELS
+    env, w = one_robot(substeps)
+    p, body = w.p, w.bodies[0]
+    pos, quat = p.getBasePositionAndOrientation(body)
+    p.resetBasePositionAndOrientation(body, [pos[0], pos[1], pos[2] + height_m], quat)
+    w._read([0])
+    force, low, step = [], [], p.stepSimulation
+
+    def step_and_read():                          # each physics step's front-wheel force (N)
+        step()
+        force.append(sum(c[9] for c in p.getContactPoints(bodyA=body) if c[3] in FRONT_WHEELS))
+    p.stepSimulation = step_and_read
+    for _ in range(75):
+        env.step(torch.zeros(1, 16))
+        low.append(float(w.height[0]))
+    env.close()
+    return {"peak_front_force_N": max(force), "lowest_base_m": min(low), "base_after_m": low[-1]}
+
+
+def rolling(substeps: int, speed_m_s: float = 1.0) -> dict:
+    """Wheels at speed / r, legs held, 14 s: the start's pitch sway dies within ~12 s
+    (tests/test_env.py), then the base's speed over the last 2 s and its slip against omega r."""
+    from env_aow import WHEEL_RADIUS, WHEEL_JOINTS
+    env, w = one_robot(substeps, episode_s=20.0)
+    a = torch.zeros(1, 16)
+    a[0, WHEEL_JOINTS] = speed_m_s / WHEEL_RADIUS / w.cfg.control.wheel_vel_scale     # 10 rad/s at 1 m/s
+    xy = [w.pos[0, :2].copy() for _ in range(700) if env.step(a)]
+    env.close()
+    base = float(np.linalg.norm(xy[-1] - xy[-101]) / (100 * w.dt))
+    return {"base_speed_m_s": base, "slip": 1.0 - base / speed_m_s}
+
+
+def physics_checks(substeps=(4, 3, 2)) -> dict:
+    """Each check at each physics step: {substeps: {check: value}}"""
+    out = {}
+    for k in substeps:
+        row = {**still_on_four_wheels(k), **drop(k), **rolling(k)}
+        out[k] = row
+        print(f"substeps {k} ({50 * k} Hz): " + ", ".join(f"{name} {v:.4g}" for name, v in row.items()),
+              flush=True)
+    return out
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["train"]:
@@ -140,6 +207,9 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv[1:])
         torch.set_num_threads(1)                  # as multiamp.py train: the cores are the workers'
         print(format_split(train_split(args.iterations, args.late, args.robots, args.preset)))
+        return 0
+    if argv[:1] == ["physics"]:
+        physics_checks()
         return 0
     if any(a not in ("--terrain",) and not a.isdigit() for a in argv):
         print("usage: python bench.py [robots ...] [--terrain] | python bench.py train [-h]", file=sys.stderr)

@@ -237,7 +237,7 @@ class Scene:
         """Solver settings, the ground plane, the robots on a grid and the duck robots' tables."""
         p, cfg = self.p, self.cfg
         p.setGravity(0, 0, -9.81)
-        p.setPhysicsEngineParameter(fixedTimeStep=self.PHYS_DT, numSolverIterations=cfg.sim.solver_iterations,
+        p.setPhysicsEngineParameter(fixedTimeStep=self.phys_dt, numSolverIterations=cfg.sim.solver_iterations,
                                     enableConeFriction=0)    # pyramid friction: ~30 % faster
         self.plane = p.createMultiBody(0, p.createCollisionShape(pb.GEOM_PLANE))
         p.changeDynamics(self.plane, -1, lateralFriction=1.0)
@@ -545,7 +545,7 @@ class DriveModel:
     def _drive_torque(self, tau, qd):
         """The drive's torque: its PD's tau through the lag, and the torque-speed curve. (n, L)"""
         cfg = self.cfg.control
-        gain = self.PHYS_DT / (cfg.actuator_tau_s + self.PHYS_DT)
+        gain = self.phys_dt / (cfg.actuator_tau_s + self.phys_dt)
         self.drive_tau = self.drive_tau + gain * (tau - self.drive_tau)
         drive = self.drive_tau if cfg.actuator_saturation_nm <= 0 else torque_speed_clip(
             self.drive_tau, qd, cfg.actuator_saturation_nm, cfg.actuator_speed_rad_s, cfg.leg_torque_limit)
@@ -555,7 +555,7 @@ class DriveModel:
 class World(Scene, RoughTerrain, Pushes, DriveModel):
     """n robots (global indices ids, tasks TASK_*) in one DIRECT world."""
 
-    PHYS_DT, DECIMATION = 0.005, 4                           # legged_gym sim dt, decimation
+    DT = 0.02                                                # the policy step: legged_gym's 50 Hz
 
     def __init__(self, cfg: EnvConfig, ids, tasks, seed):
         self.cfg, self.ids, self.tasks = cfg, np.asarray(ids), np.asarray(tasks)
@@ -564,7 +564,9 @@ class World(Scene, RoughTerrain, Pushes, DriveModel):
         # the pushes' own stream: switching them on leaves every other draw as it was
         self.push_rng, terrain_rng, self.drive_rng = (np.random.default_rng(s) for s in
                                                       np.random.SeedSequence(seed).spawn(3))
-        self.n, self.dt = len(ids), self.PHYS_DT * self.DECIMATION
+        self.n, self.dt = len(ids), self.DT
+        # physics steps of phys_dt per policy step (legged_gym's decimation: 4, at 200 Hz)
+        self.decimation, self.phys_dt = cfg.sim.substeps, self.DT / cfg.sim.substeps
         # the configured durations in policy steps
         self.max_steps = int(round(cfg.tasks.episode_s / self.dt))
         self.resample_every = int(round(cfg.commands.cmd_resample_s / self.dt))
@@ -742,7 +744,7 @@ class World(Scene, RoughTerrain, Pushes, DriveModel):
                           prefix=ep_step < self.prefix, phi=self.phi.copy())  # phi(s_t)
 
     def _physics(self, a):
-        """Wheel velocity targets, then DECIMATION physics steps, each after the leg PD. a: (n, A)"""
+        """Wheel velocity targets, then `decimation` physics steps, each after the leg PD. a: (n, A)"""
         cfg, p, bodies = self.cfg.control, self.p, self.bodies
         legs, lim = LEG_JOINTS.tolist(), cfg.leg_torque_limit
         q_target = Q0_LEG + cfg.action_scale * a[:, LEG_JOINTS]                   # (n, L)
@@ -751,7 +753,7 @@ class World(Scene, RoughTerrain, Pushes, DriveModel):
                                         targetVelocities=wheel_vel, forces=[cfg.wheel_torque_limit] * 4)
         get, put, simulate = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation
         sim_timer = self.timer("sim")
-        for i in range(self.DECIMATION):
+        for i in range(self.decimation):
             if i == 0:      # the state _read at the end of the last step (a push moves the base only)
                 q, qd = self.q[:, LEG_JOINTS], self.qd[:, LEG_JOINTS]
             else:
@@ -929,7 +931,7 @@ class AowEnv(WorkerPool):
 
     STYLE_NAMES = ("walk", "duck", "stand", "sit")          # STYLE_WALK .. STYLE_SIT; "stand" data-free
     TASK_NAMES = ("walk", "duck", "standup")                 # TASK_WALK, TASK_DUCK, TASK_STANDUP
-    DT = World.PHYS_DT * World.DECIMATION                    # 0.02 s policy step (50 Hz)
+    DT = World.DT                                            # 0.02 s policy step (50 Hz)
     PHI_DIM = PHI_DIM
 
     def __init__(self, cfg: EnvConfig):

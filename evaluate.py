@@ -421,8 +421,8 @@ def contract(config: dict) -> dict:
                "wheel_torque_limit_Nm": env["wheel_torque_limit"]},
         # the drive and limits it was trained on: the policy expects that robot (robot_of)
         "robot": robot_settings(config),
-        "rate_hz": round(1 / (env_aow.World.PHYS_DT * env_aow.World.DECIMATION)),
-        "physics_hz": round(1 / env_aow.World.PHYS_DT)}
+        "rate_hz": round(1 / env_aow.World.DT),
+        "physics_hz": round(env["substeps"] / env_aow.World.DT)}
 
 
 def export_policy(checkpoint: Path, out_dir: Path, onnx: bool = False) -> Path:
