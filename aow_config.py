@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -326,34 +327,86 @@ def shares_ok(x) -> bool:
     return x is not None and x.size in (1, 2) and bool(((x >= 0) & (x <= 1)).all())
 
 
+# Each setting's range, declared beside its group (tests/test_env.py checks that every field
+# has one): "range" two numbers low to high, ">0", ">=0", "[0,1]", "int>=1", "int>=0", "bool",
+# "finite" any finite number, "3>0" three positive numbers, "shares" one or two in [0, 1]
+RULES = {
+    "commands": {"cmd_vx": "range", "cmd_vy": "range", "cmd_yaw": "range", "cmd_resample_s": ">0",
+                 "nav_vx": "range", "nav_yaw": "range"},
+    "tasks": {"episode_s": ">0", "sit_time_s": "range>=0", "sit_buffer_s": ">=0", "walk_prefix_s": "range>=0",
+              "walk_prefix_vx": "finite", "walk_prefix_prob": "shares", "table_clearance": ">0",
+              "table_size": "3>0", "table_dist": "range>=0", "goal_behind": ">=0", "duck_cmd_vx": ">=0",
+              "table_terminates": "bool", "hop_limit_m": ">=0", "reset_joint_noise": ">=0", "reset_vel_noise": ">=0"},
+    "control": {"kp": ">0", "kd": ">=0", "action_scale": ">0", "clip_actions": ">0", "leg_torque_limit": ">0",
+                "wheel_vel_scale": ">0", "wheel_torque_limit": ">0", "actuator_model": "bool",
+                "actuator_tau_s": ">=0", "actuator_latency_steps": "int>=0", "actuator_saturation_nm": ">=0",
+                "actuator_speed_rad_s": ">0", "drive_share": "[0,1]", "leg_speed_cap": ">=0"},
+    "disturb": {"joint_vel_termination": "bool", "leg_vel_limit": ">0", "wheel_vel_limit": ">0",
+                "vel_limit_scale": ">0", "vel_limit_steps": "int>=1", "pushes": "bool", "push_interval_s": ">0",
+                "push_vel": ">=0", "timed_pushes": "bool", "timed_push_alpha_deg": ">0",
+                "timed_push_alpha_min_deg": ">=0", "timed_push_prob": "[0,1]", "timed_push_vel": "finite",
+                "randomize_friction": "bool", "friction_range": "range>0", "randomize_payload": "bool",
+                "payload_range": "range", "payload_kg": "finite"},
+    "terrain": {"on": "bool", "levels": "int>=1", "tile_m": ">0", "bump_m": ">=0", "curriculum": "bool",
+                "start_level": "int>=0"},
+    "rewards": {**{name: "finite" for name in REWARD_TERMS}, "dt_scale": "bool", "sit_dof_vel_legs_only": "bool"},
+    "sim": {"substeps": "int>=1", "solver_iterations": "int>=1", "wheel_friction": ">0",
+            "robots_per_world": "int>=1", "num_workers": "int>=0", "worker_timeout_s": ">0"},
+}
+
+
+def _real(x) -> bool:
+    return type(x) in (int, float) and math.isfinite(x)
+
+
+def rule_holds(rule: str, v) -> bool:
+    """Does value v keep a RULES rule?"""
+    pair = isinstance(v, (tuple, list)) and len(v) == 2 and all(map(_real, v)) and v[0] <= v[1]
+    return {"range": pair, "range>=0": pair and v[0] >= 0, "range>0": pair and v[0] > 0,
+            ">0": _real(v) and v > 0, ">=0": _real(v) and v >= 0, "[0,1]": _real(v) and 0 <= v <= 1,
+            "int>=1": type(v) is int and v >= 1, "int>=0": type(v) is int and v >= 0, "bool": type(v) is bool,
+            "finite": _real(v), "shares": shares_ok(v) and all(map(_real, np.ravel(v).tolist())),
+            "3>0": isinstance(v, (tuple, list)) and len(v) == 3 and all(_real(x) and x > 0 for x in v)}[rule]
+
+
+RULE_TEXT = {"range": "two numbers, low to high", "range>=0": "two numbers >= 0, low to high",
+             "range>0": "two numbers > 0, low to high", ">0": "a number > 0", ">=0": "a number >= 0",
+             "[0,1]": "a number in [0, 1]", "int>=1": "an integer >= 1", "int>=0": "an integer >= 0",
+             "bool": "true or false", "finite": "a finite number", "shares": "1 or 2 numbers in [0, 1]",
+             "3>0": "three numbers > 0"}
+
+
+def check_ranges(cfg: EnvConfig) -> None:
+    """Every setting of every group within its RULES range: a ValueError naming the first that
+    is not, its value and its rule."""
+    for group, rules in RULES.items():
+        for name, rule in rules.items():
+            value = getattr(getattr(cfg, group), name)
+            if not rule_holds(rule, value):
+                raise ValueError(f"env.{group}.{name}={json_value(value)}: must be {RULE_TEXT[rule]}")
+
+
+def json_value(v) -> str:
+    return json.dumps(list(v) if isinstance(v, tuple) else v)
+
+
 def check_config(cfg: EnvConfig) -> None:
-    """Refuse impossible settings with a message naming the field."""
+    """Refuse impossible settings with a message naming the field: each setting's range
+    (check_ranges), then the relations between them."""
+    check_ranges(cfg)
     w = np.asarray(cfg.task_weights, dtype=float).reshape(-1)
     for bad, msg in ((w.shape != (NUM_TASKS,), "task_weights needs 3 weights (walk, duck, standup)"),
                      ((w < 0).any() or w.sum() <= 0, "task_weights must be >= 0, not all zero"),
                      (cfg.num_envs < (w > 0).sum(), "num_envs is below the number of weighted tasks"),
-                     (not 0 <= cfg.sim.num_workers <= cfg.num_envs, "num_workers must be in [0, num_envs]"),
+                     (cfg.sim.num_workers > cfg.num_envs, "num_workers must be in [0, num_envs]"),
                      (w.shape == (NUM_TASKS,) and w[TASK_STANDUP] > 0 and cfg.tasks.walk_prefix_s[1]
                       + cfg.tasks.sit_time_s[1] + cfg.tasks.sit_buffer_s >= cfg.tasks.episode_s,
                       "walk prefix + sit time + buffer >= episode_s"),
-                     (cfg.tasks.sit_buffer_s < 0, "sit_buffer_s must be >= 0"),
-                     (cfg.sim.substeps < 1, "substeps must be >= 1"),
-                     (cfg.control.leg_speed_cap < 0, "leg_speed_cap must be >= 0 (0: Bullet's own 100 rad/s)"),
-                     (cfg.tasks.hop_limit_m < 0, "hop_limit_m must be >= 0 (0: off)"),
                      (cfg.disturb.push_interval_s < 0.02, "push_interval_s must be at least one policy step (0.02 s)"),
-                     (not 0 <= cfg.disturb.timed_push_prob <= 1, "timed_push_prob must be in [0, 1]"),
-                     (not shares_ok(cfg.tasks.walk_prefix_prob),
-                      "walk_prefix_prob needs 1 or 2 shares (duck, standup) in [0, 1]"),
-                     (not 0 <= cfg.disturb.timed_push_alpha_min_deg < cfg.disturb.timed_push_alpha_deg <= 90,
+                     (not cfg.disturb.timed_push_alpha_min_deg < cfg.disturb.timed_push_alpha_deg <= 90,
                       "timed_push_alpha_min_deg and timed_push_alpha_deg need 0 <= min < max <= 90"),
-                     (cfg.disturb.vel_limit_scale <= 0 or cfg.disturb.vel_limit_steps < 1,
-                      "vel_limit_scale must be > 0 and vel_limit_steps >= 1"),
-                     (cfg.control.actuator_saturation_nm < 0 or cfg.control.actuator_speed_rad_s <= 0,
-                      "actuator_saturation_nm must be >= 0 (0: no torque-speed curve), actuator_speed_rad_s > 0"),
-                     (not 0 <= cfg.control.drive_share <= 1, "drive_share must be in [0, 1]"),
-                     (cfg.terrain.on and not (cfg.terrain.levels >= 1 and 0 <= cfg.terrain.start_level < cfg.terrain.levels
-                                           and cfg.terrain.tile_m >= 2 and cfg.terrain.bump_m >= 0),
-                      "terrain needs levels >= 1, 0 <= start_level < levels, tile_m >= 2, bump_m >= 0")):
+                     (cfg.terrain.on and not (cfg.terrain.start_level < cfg.terrain.levels and cfg.terrain.tile_m >= 2),
+                      "terrain needs start_level < levels and tile_m >= 2")):
         if bad:
             raise ValueError(f"EnvConfig: {msg} (task_weights {cfg.task_weights}, num_envs {cfg.num_envs})")
 

@@ -48,7 +48,7 @@ import torch
 from discriminator import MultiStyleDiscriminators
 from ppo import PPO
 from train_config import (PRESETS, TASK_STYLES, ConfigError, TrainConfig,  # noqa: F401 (the interface)
-                          all_settings, apply_setting, build_config, check_settings, config_from_dict,
+                          all_settings, apply_setting, build_config, preset_chain, check_settings, config_from_dict,
                           full_env, parse_setting, setting_default, show)
 
 ROOT = Path(__file__).resolve().parent
@@ -485,7 +485,9 @@ FIXED_ON_RESUME = ("preset", "num_envs", "seed", "clips", "ppo.actor_hidden", "p
 
 def run_folder(args) -> Path:
     """runs/<run-name>, the name one plain folder name (nothing outside runs/ can be written)."""
-    name = args.run_name if args.run_name is not None else (args.preset or "paper")
+    if Path(args.runs_dir).exists() and not Path(args.runs_dir).is_dir():
+        raise ConfigError(f"--runs-dir {args.runs_dir}: is a file, not a folder")
+    name = args.run_name if args.run_name is not None else ("paper" if args.preset is None else args.preset)
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", name):
         raise ConfigError(f"--run-name {name!r}: one folder name under {args.runs_dir} "
                           f"(letters, digits, '.', '_', '-'; not starting with '.' or '-')")
@@ -501,7 +503,7 @@ def config_for_run(args, run_dir: Path) -> TrainConfig:
         if held and not args.overwrite:
             raise ConfigError(f"{run_dir} already holds a run ({', '.join(held)}): continue it with "
                               f"--resume, or start over with --overwrite or another --run-name")
-        return build_config(args.preset or "paper", flags, args.set or ())[0]
+        return build_config("paper" if args.preset is None else args.preset, flags, args.set or ())[0]
     state = read_checkpoint(run_dir / "checkpoint.pt")
     saved = config_from_dict(state["config"])
     # run_name: the folder it continues in (a branch copied from another run names its own)
@@ -524,6 +526,8 @@ def train_command(args) -> int:
     import env_aow
     if args.eval_robots < 1 and not args.no_eval:
         raise ConfigError(f"--eval-robots {args.eval_robots}: at least 1, or --no-eval")
+    if args.preset is not None:
+        preset_chain(args.preset)                  # an unknown name, '' too, before any folder
     run_dir = run_folder(args)
     cfg = config_for_run(args, run_dir)
     env, samplers = build_aow(cfg)                 # every check that can fail, then the robots

@@ -19,6 +19,7 @@ import copy
 import json
 import math
 import os
+import re
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 
@@ -287,7 +288,7 @@ def build_config(preset: str, flags: dict = None, sets: list = (), base: TrainCo
 
 
 # what one robot costs on this CPU (measured: 256 robots take ~350 MB and ~2.4 s to build)
-ROBOT_MB, ROBOT_BUILD_S = 1.4, 0.01
+ROBOT_MB = 1.4
 
 
 def check_schedule(cfg: TrainConfig) -> None:
@@ -329,17 +330,34 @@ def check_settings(cfg: TrainConfig) -> None:
                               "at most ppo.num_steps x num_envs samples")):
         if not ok:
             raise ConfigError(f"{key}={setting_default(cfg, key)!r}: must be {allowed}")
-    memory_mb = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**20
-    if cfg.num_envs * ROBOT_MB > 0.8 * memory_mb:
-        raise ConfigError(f"num_envs={cfg.num_envs}: would take about {cfg.num_envs * ROBOT_MB / 1024:.0f} GB "
-                          f"and {cfg.num_envs * ROBOT_BUILD_S / 60:.0f} min to build; this machine has "
-                          f"{memory_mb / 1024:.0f} GB")
-    try:
-        torch.device(cfg.device)
-    except RuntimeError:
-        raise ConfigError(f"device={cfg.device!r}: not a torch device; use cpu or cuda") from None
+    for key, value in all_settings(cfg).items():               # Infinity and NaN parse as JSON numbers
+        if type(value) is float and not math.isfinite(value):
+            raise ConfigError(f"{key}={value!r}: must be a finite number")
+    if cfg.ppo.lr_min > cfg.ppo.lr_max:
+        raise ConfigError(f"ppo.lr_min={cfg.ppo.lr_min!r} is above ppo.lr_max={cfg.ppo.lr_max!r}: low to high")
+    if not 0 <= cfg.seed < 2**32:
+        raise ConfigError(f"seed={cfg.seed}: must be in [0, 2^32 - 1] (numpy's seeds)")
+    check_memory(cfg)
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", cfg.device):
+        raise ConfigError(f"device={cfg.device!r}: use cpu or cuda (the networks' device)")
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device!r}: no CUDA device here; use cpu")
+
+
+def check_memory(cfg: TrainConfig) -> None:
+    """What the robots, the style buffers and one discriminator update would take, against 80 %
+    of this machine's memory. An update holds its data and policy batches' inputs and each
+    hidden layer's activations about three times (the gradient penalty's double backward)."""
+    phi2 = 100                                                   # (phi(s), phi(s')), 2 x 50 floats
+    width = phi2 + sum(cfg.disc.hidden)
+    parts = {"num_envs": cfg.num_envs * ROBOT_MB,
+             "disc.buffer_capacity": len(cfg.clips) * cfg.disc.buffer_capacity * phi2 * 4 / 2**20,
+             "disc.batch_size": 2 * cfg.disc.batch_size * width * 4 * 3 / 2**20}
+    memory_mb = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**20
+    if sum(parts.values()) > 0.8 * memory_mb:
+        key = max(parts, key=parts.get)
+        raise ConfigError(f"{key}={setting_default(cfg, key)!r}: would take about {sum(parts.values()) / 1024:.0f} "
+                          f"GB ({key} {parts[key] / 1024:.0f} GB); this machine has {memory_mb / 1024:.0f} GB")
 
 
 def all_settings(cfg: TrainConfig) -> dict:

@@ -5,6 +5,7 @@ phi_of_frames (quaternion code written apart from env_aow.rot_matrix) and the UR
 geometry worked out by hand. Few robots, in-process worlds (num_workers=0) where possible.
 """
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -362,7 +363,7 @@ def test_sit_buffer_set_between_iterations_and_settings_that_cannot_change():
         env.configure({"control.kp": 10.0})
     assert env.cfg.tasks.sit_buffer_s == 0.1 and env.cfg.control.kp == 80.0                 # refused: nothing changed
     env.close()
-    with pytest.raises(ValueError, match="sit_buffer_s must be >= 0"):
+    with pytest.raises(ValueError, match=re.escape("env.tasks.sit_buffer_s=-0.5: must be a number >= 0")):
         make(n=1, weights=(0, 0, 1), sit_buffer_s=-0.5)
 
 
@@ -709,7 +710,7 @@ def test_drive_share_draws_the_drive_model_per_episode():
     (w,) = env.worlds
     assert 0.2 < w.drive_on.mean() < 0.8, w.drive_on.mean()         # 32 draws at p = 0.5: sd 0.09
     env.close()
-    with pytest.raises(ValueError, match=r"drive_share must be in \[0, 1\]"):
+    with pytest.raises(ValueError, match=re.escape("env.control.drive_share=1.5: must be a number in [0, 1]")):
         make(n=1, weights=(1, 0, 0), drive_share=1.5)
 
 
@@ -914,7 +915,7 @@ def test_vel_limit_scale_loosens_the_limits_and_the_termination_can_be_off():
         set_state(env, 0, joint_vel=qd)
         assert env.step(zeros(env))[2].tolist() == [ends], changes
     env.close()
-    with pytest.raises(ValueError, match="vel_limit_scale must be > 0"):
+    with pytest.raises(ValueError, match=re.escape("env.disturb.vel_limit_scale=0.0: must be a number > 0")):
         make(n=1, weights=(1, 0, 0), vel_limit_scale=0.0)
 
 

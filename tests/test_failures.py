@@ -47,7 +47,7 @@ def error_lines(stderr: str) -> list:
     (["--set", "disc.reward=bce"], "disc.reward='bce'"),
     (["--set", "env.no_such=1"], "'env.no_such' names no setting"),
     (["--set", "env.sim.num_workers=9"], "num_workers must be in [0, num_envs]"),
-    (["--device", "tpu"], "device='tpu': not a torch device"),
+    (["--device", "tpu"], "device='tpu': use cpu or cuda"),
     (["--eval-robots", "0"], "--eval-robots 0"),
     (["--num-envs", "100000"], "num_envs=100000: would take about"),
     (["--run-name", "../escape"], "--run-name '../escape'"),

@@ -241,7 +241,7 @@ def test_set_overrides_nested_fields_and_names_unknown_keys():
 @pytest.mark.parametrize("item, message", [
     ("ppo.learning_rate=abc", "expected a float"), ("iterations=1.5", "expected a int"),
     ("env.tasks.table_terminates=1", "expected a bool"), ("ppo.actor_hidden=64", "expected a JSON list like [32, 32]"),
-    ("iterations=0", ">= 1"), ("device=tpu", "not a torch device")])
+    ("iterations=0", ">= 1"), ("device=tpu", "use cpu or cuda")])
 def test_a_setting_of_the_wrong_type_or_range_is_refused_before_training(item, message):
     with pytest.raises(multiamp.ConfigError, match=re.escape(message)):
         multiamp.build_config("smoke", sets=[item])
@@ -541,7 +541,7 @@ def test_a_schedule_that_cannot_run_is_refused_before_anything_is_built():
     # a value in range at its own iteration but not at the ramp's end: env_aow's check, named
     cfg = multiamp.build_config("smoke")[0]
     cfg.schedule = {2: {"env.control.drive_share": {"ramp": [0.0, 2.0], "until": 4}}}
-    with pytest.raises(multiamp.ConfigError, match=re.escape("drive_share must be in [0, 1]")):
+    with pytest.raises(multiamp.ConfigError, match=re.escape("env.control.drive_share=2.0: must be a number in [0, 1]")):
         multiamp.build_aow(cfg)
 
 
