@@ -36,6 +36,7 @@ import random
 import re
 import shutil
 import signal
+import socket
 import sys
 import time
 from collections import defaultdict
@@ -94,7 +95,7 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     discs = MultiStyleDiscriminators(names, samplers, env.phi_dim, cfg.disc, device)
     ckpt_path = run_dir / "checkpoint.pt"
     start = load_checkpoint(ckpt_path, agent, discs, samplers) if resume else 0
-    (run_dir / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
+    write_atomically(run_dir / "config.json", lambda tmp: tmp.write_text(json.dumps(asdict(cfg), indent=2)))
     logger = Logger(run_dir, keep_until=start if resume else None)
     from tqdm import tqdm           # the bar: iteration, rate, ETA, steps/s, mean reward
     bar = tqdm(total=cfg.iterations, initial=start, disable=not progress, desc="multiamp")
@@ -130,7 +131,7 @@ def train_loop(env, agent, discs, obs, cfg: TrainConfig, start: int, ckpt_path: 
             if interrupted():
                 print(f"\ninterrupted by {interrupted()}: checkpoint at iteration {it + 1} written to "
                       f"{ckpt_path}; continue with --resume", file=sys.stderr)
-                break
+                return {**metrics, "stopped_by": interrupted()}
     except BaseException as err:       # a crash, a NaN, a dead worker or a second Ctrl-C
         say_where_it_stopped(err, it, ckpt_path, saved)
         raise
@@ -163,6 +164,10 @@ def say_where_it_stopped(err: BaseException, it: int, ckpt_path: Path, saved: in
                                                  else "no checkpoint was written")
     if isinstance(err, RuntimeError) and len(err.args) == 1 and isinstance(err.args[0], str):
         err.args = (f"{err.args[0]} ({kept})",)         # the one line train_command prints
+    elif isinstance(err, KeyboardInterrupt) and not err.args:
+        err.args = (kept,)                              # the one line main prints
+    elif isinstance(err, OSError) and err.strerror:
+        err.strerror = f"{err.strerror}; {kept}"
     else:
         print(f"\n{kept}", file=sys.stderr)
 
@@ -278,13 +283,29 @@ class Logger:
             if self.path.exists():
                 with open(self.path) as f:
                     reader = csv.DictReader(f)
-                    rows = [{k: float(v) for k, v in r.items() if v != ""} for r in reader]
-                    self.keys = list(reader.fieldnames or [])
+                    rows, self.keys = list(reader), list(reader.fieldnames or [])
+                rows = self._numbers(rows)
                 self.rows = [r for r in rows if r.get("iteration", 0) <= keep_until]
             self._rewrite()
         # on resume, TensorBoard drops the steps after the checkpoint (they are done again)
         self.tb = SummaryWriter(str(run_dir / "tb"), purge_step=None if keep_until is None else keep_until + 1)
         self.close = self.tb.close
+
+    def _numbers(self, rows: list) -> list:
+        """The rows as numbers; a cut or garbled LAST row (a crash mid-write) is dropped, saying so."""
+        out = []
+        for i, row in enumerate(rows):
+            try:
+                if None in row or None in row.values():         # too many or too few cells
+                    raise ValueError("cut")
+                out.append({k: float(v) for k, v in row.items() if v != ""})
+            except ValueError:
+                if i + 1 < len(rows):
+                    raise ConfigError(f"{self.path}: row {i + 2} is not numbers; fix or remove the "
+                                      f"file to resume") from None
+                print(f"multiamp: {self.path}: its last row was cut or garbled; dropped, the "
+                      f"{len(out)} before it kept", file=sys.stderr)
+        return out
 
     def _rewrite(self):               # the whole table: a metric first seen late adds a column
         tmp = self.path.with_suffix(".tmp")
@@ -346,9 +367,22 @@ def save_checkpoint(path: Path, agent, discs, cfg: TrainConfig, iteration: int, 
                                                                pos, has_gauss, cached],
                      "python": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
                      "samplers": [s.state_dict() if hasattr(s, "state_dict") else None for s in samplers]}}
+    write_atomically(path, lambda tmp: torch.save(state, tmp))
+
+
+def write_atomically(path: Path, write) -> None:
+    """write(tmp) then rename onto path: path is the old file or the new one, never half of one;
+    a failed write (read-only, a full disk) removes tmp and raises an OSError naming path."""
     tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException as err:
+        tmp.unlink(missing_ok=True)
+        if isinstance(err, (OSError, RuntimeError)):           # torch.save's full disk: RuntimeError
+            raise OSError(getattr(err, "errno", None), f"cannot write it ({str(err).splitlines()[0][:120]})",
+                          str(path)) from None
+        raise
 
 
 def keep_checkpoint(path: Path, cfg: TrainConfig, iteration: int) -> None:
@@ -494,6 +528,64 @@ def run_folder(args) -> Path:
     return Path(args.runs_dir) / name
 
 
+class RunLock:
+    """runs/<run>/lock: one trainer per run folder. It holds "pid host"; a lock whose pid is
+    gone from this host is stale and taken over. acquire() refuses a live one in one line."""
+
+    def __init__(self, run_dir: Path):
+        self.path, self.held = run_dir / "lock", False
+        self.made = [d for d in (run_dir, *run_dir.parents) if not d.exists()]   # folders the lock makes
+
+    def holder(self) -> str:
+        """"pid P on H" of a live lock, or "" (none, or stale)."""
+        try:
+            pid, host = self.path.read_text().split()
+            if host == socket.gethostname():
+                os.kill(int(pid), 0)                 # ProcessLookupError: that trainer has gone
+            return f"pid {pid} on {host}"
+        except (OSError, ValueError):                # no lock, gone, or garbled: nobody holds it
+            return ""
+
+    def acquire(self):
+        if who := self.holder():
+            raise ConfigError(f"{self.path.parent} is being trained by {who}: wait for it or stop it")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.path.unlink(missing_ok=True)                          # a stale lock
+            with os.fdopen(os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY), "w") as f:
+                f.write(f"{os.getpid()} {socket.gethostname()}\n")
+        except FileExistsError:                      # another trainer took it a moment ago
+            raise ConfigError(f"{self.path.parent} is being trained by {self.holder()}") from None
+        except OSError as err:
+            raise ConfigError(f"{self.path.parent}: cannot write here ({err.strerror})") from None
+        self.held = True
+
+    def release(self):
+        if self.held:
+            self.path.unlink(missing_ok=True)
+            for folder in self.made:                 # refused before anything else was written
+                if not any(folder.iterdir()):
+                    folder.rmdir()
+            self.held = False
+
+
+def check_checkpoint_fits(saved: TrainConfig, run_dir: Path) -> None:
+    """A checkpoint copied in from another run is refused: its FIXED_ON_RESUME settings must
+    be those of the folder's config.json (where it has one)."""
+    folder = run_dir / "config.json"
+    if not folder.exists():
+        return
+    try:
+        mine = all_settings(config_from_dict(json.loads(folder.read_text())))
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise ConfigError(f"{folder}: not a run's config.json ({type(err).__name__}: {err})") from None
+    theirs = all_settings(saved)
+    for key in FIXED_ON_RESUME:
+        if json.dumps(mine[key]) != json.dumps(theirs[key]):
+            raise ConfigError(f"--resume: {run_dir / 'checkpoint.pt'} is of another run: its {key} is "
+                              f"{json.dumps(theirs[key])}, config.json's {json.dumps(mine[key])}")
+
+
 def config_for_run(args, run_dir: Path) -> TrainConfig:
     """The settings of `train`: a preset with flags and --set, or on --resume the saved run's
     with the flags and --set on top (a --set changes it from the saved iteration on)."""
@@ -506,6 +598,7 @@ def config_for_run(args, run_dir: Path) -> TrainConfig:
         return build_config("paper" if args.preset is None else args.preset, flags, args.set or ())[0]
     state = read_checkpoint(run_dir / "checkpoint.pt")
     saved = config_from_dict(state["config"])
+    check_checkpoint_fits(saved, run_dir)
     # run_name: the folder it continues in (a branch copied from another run names its own)
     cfg, _ = build_config(saved.preset, {**flags, "preset": args.preset, "run_name": run_dir.name},
                           args.set or (), base=saved)
@@ -523,13 +616,23 @@ def config_for_run(args, run_dir: Path) -> TrainConfig:
 
 
 def train_command(args) -> int:
-    import env_aow
     if args.eval_robots < 1 and not args.no_eval:
         raise ConfigError(f"--eval-robots {args.eval_robots}: at least 1, or --no-eval")
     if args.preset is not None:
         preset_chain(args.preset)                  # an unknown name, '' too, before any folder
     run_dir = run_folder(args)
     cfg = config_for_run(args, run_dir)
+    lock = RunLock(run_dir)
+    lock.acquire()                                 # one writer: a second trainer or --overwrite stops here
+    try:
+        return train_locked(args, cfg, run_dir)
+    finally:
+        lock.release()
+
+
+def train_locked(args, cfg: TrainConfig, run_dir: Path) -> int:
+    """train_command's run, its folder locked: robots, Algorithm 1, the evaluation. -> exit status"""
+    import env_aow
     env, samplers = build_aow(cfg)                 # every check that can fail, then the robots
     cfg.env = full_env(cfg.env)                    # config.json: every setting that runs
     if args.overwrite and not args.resume:         # the old run's files go, nothing else
@@ -547,6 +650,8 @@ def train_command(args) -> int:
         return 1
     finally:
         env.close()
+    if stopped := metrics.get("stopped_by"):       # 130 (SIGINT), 143 (SIGTERM): `make train && ...` stops
+        return 128 + signal.Signals[stopped].value
     if metrics.get("iteration") == cfg.iterations and not args.no_eval:
         import evaluate
         print(evaluate.format_eval(evaluate.evaluate(run_dir / "checkpoint.pt", episodes=args.eval_robots)))
@@ -586,6 +691,12 @@ def main(argv=None) -> int:
     except ConfigError as err:
         print(f"multiamp: configuration error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as err:               # a second Ctrl-C, or one in start-up or evaluation
+        print(f"\nmultiamp: interrupted{f' ({err})' if err.args else ''}", file=sys.stderr)
+        return 130
+    except OSError as err:                         # a write that failed: read-only, a full disk
+        print(f"multiamp: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -153,13 +153,13 @@ def test_checkpoint_is_written_atomically(tmp_path, monkeypatch):
         Path(f).write_bytes(blob.getvalue()[:len(blob.getvalue()) // 2])
         raise OSError("No space left on device")
     monkeypatch.setattr(multiamp.torch, "save", dying_save)
-    with pytest.raises(OSError, match="No space left"):
+    with pytest.raises(OSError, match="cannot write it .No space left on device.") as err:
         multiamp.save_checkpoint(path, agent, discs, cfg, 8)
+    assert err.value.filename == str(path)                          # the one line names the file
     # a save straight to the path would have cut it in half
     assert path.read_bytes() == before
     assert torch.load(path, weights_only=False)["iteration"] == 7
-    # the half-written temporary file stays beside it for now (not cleaned up on failure)
-    assert [p.name for p in tmp_path.glob("*.tmp")] == ["checkpoint.pt.tmp"]
+    assert not list(tmp_path.glob("*.tmp"))                          # the half-written file is gone
     monkeypatch.undo()
     multiamp.save_checkpoint(path, agent, discs, cfg, 9)            # the next save replaces both
     assert not list(tmp_path.glob("*.tmp"))
@@ -454,8 +454,9 @@ def test_ctrl_c_or_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path, stop)
         time.sleep(0.2)
     os.killpg(proc.pid, getattr(signal, stop))
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 0, err[-2000:]
-    assert f"interrupted by {stop}: checkpoint at iteration" in err
+    # 128 + the signal: 130 for SIGINT, 143 for SIGTERM, so `make train && ...` stops
+    assert proc.returncode == 128 + getattr(signal, stop).value, err[-2000:]
+    assert f"interrupted by {stop}: checkpoint at iteration" in err and "Traceback" not in err
     state = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)
     assert 2 <= state["iteration"] < 1000
 

@@ -62,3 +62,127 @@ def test_every_env_setting_declares_its_range():
     for preset in multiamp.PRESETS:                                      # and every preset
         cfg = multiamp.build_config(preset)[0]
         aow_config.check_config(aow_config.env_config(**cfg.env))
+
+
+# ---- one writer per run, checkpoints that fit, the record after a crash, disk faults, signals
+def train(tmp_path, *args):
+    return multiamp.main(["train", "--preset", "smoke", "--runs-dir", str(tmp_path), "--run-name", "r",
+                          "--no-eval", *args])
+
+
+@pytest.mark.slow
+def test_a_live_lock_refuses_a_second_trainer_and_overwrite_a_stale_one_is_taken_over(tmp_path, capsys):
+    import os
+    import socket
+    import subprocess
+    import sys
+    run = tmp_path / "r"
+    run.mkdir()
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])     # a trainer's pid
+    try:
+        (run / "lock").write_text(f"{live.pid} {socket.gethostname()}\n")
+        for args in ((), ("--overwrite",)):
+            assert train(tmp_path, *args) == 2
+            assert capsys.readouterr().err.strip() == (f"multiamp: configuration error: {run} is being trained "
+                                                       f"by pid {live.pid} on {socket.gethostname()}: wait for it or stop it")
+        assert sorted(p.name for p in run.iterdir()) == ["lock"]                     # nothing written
+    finally:
+        live.kill()
+        live.wait()
+    # the pid has gone: the lock is stale, the run trains and frees it at its end
+    assert train(tmp_path) == 0
+    assert not (run / "lock").exists() and (run / "checkpoint.pt").exists()
+    assert os.getpid() != live.pid
+
+
+@pytest.mark.slow
+def test_a_checkpoint_of_another_run_is_refused_on_resume(tmp_path, capsys):
+    import shutil
+    assert train(tmp_path) == 0
+    other = tmp_path / "other"
+    assert multiamp.main(["train", "--preset", "smoke", "--runs-dir", str(tmp_path), "--run-name", "other",
+                          "--no-eval", "--seed", "2"]) == 0
+    shutil.copy(other / "checkpoint.pt", tmp_path / "r" / "checkpoint.pt")           # seed 2 into seed 1's run
+    before = (tmp_path / "r" / "metrics.csv").read_text()
+    capsys.readouterr()
+    assert train(tmp_path, "--resume", "--iterations", "5") == 2
+    assert capsys.readouterr().err.strip() == (f"multiamp: configuration error: --resume: {tmp_path / 'r'} / "
+                                               f"checkpoint.pt is of another run: its seed is 2, config.json's 1"
+                                               ).replace(" / ", "/")
+    assert (tmp_path / "r" / "metrics.csv").read_text() == before                    # nothing lost
+
+
+@pytest.mark.slow
+def test_a_cut_last_metrics_row_is_dropped_on_resume_with_one_line(tmp_path, capsys):
+    assert train(tmp_path) == 0                                                      # 3 iterations
+    path = tmp_path / "r" / "metrics.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines) + lines[-1][:len(lines[-1]) // 3])               # a 4th row, cut
+    capsys.readouterr()
+    assert train(tmp_path, "--resume", "--iterations", "4") == 0
+    assert f"multiamp: {path}: its last row was cut or garbled; dropped, the 3 before it kept" in \
+        capsys.readouterr().err
+    import csv
+    assert [float(r["iteration"]) for r in csv.DictReader(open(path))] == [1, 2, 3, 4]
+
+
+@pytest.mark.slow
+def test_a_read_only_run_folder_is_one_line_and_loses_nothing(tmp_path, capsys):
+    import os
+    assert train(tmp_path) == 0
+    run = tmp_path / "r"
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    os.chmod(run, 0o555)
+    try:
+        if os.access(run, os.W_OK):
+            pytest.skip("this user writes into read-only folders (root)")
+        capsys.readouterr()
+        assert train(tmp_path, "--resume", "--iterations", "4") == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"multiamp: configuration error: {run}: cannot write here (Permission denied)"]
+    finally:
+        os.chmod(run, 0o755)
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+
+
+@pytest.mark.slow
+def test_a_run_stopped_by_sigterm_checkpoints_and_exits_143(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    proc = subprocess.Popen([sys.executable, "multiamp.py", "train", "--preset", "smoke", "--runs-dir",
+                             str(tmp_path), "--run-name", "r", "--no-eval", "--iterations", "100000"],
+                            cwd=multiamp.ROOT, stderr=subprocess.PIPE, text=True)
+    metrics = tmp_path / "r" / "metrics.csv"
+    deadline = time.monotonic() + 120
+    while not (metrics.exists() and len(metrics.read_text().splitlines()) > 2) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 143, err[-2000:]
+    assert "interrupted by SIGTERM: checkpoint at iteration" in err and "Traceback" not in err
+    assert (tmp_path / "r" / "checkpoint.pt").exists() and not (tmp_path / "r" / "lock").exists()
+
+
+@pytest.mark.slow
+def test_a_full_disk_is_one_line_the_last_checkpoint_stays_and_no_tmp_is_left(tmp_path, capsys, monkeypatch):
+    import torch
+    assert train(tmp_path) == 0                                                      # checkpoint of 3
+    run = tmp_path / "r"
+    config = (run / "config.json").read_text()
+
+    def full_disk(obj, f):
+        open(f, "wb").write(b"half a checkpoint")
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(multiamp.torch, "save", full_disk)
+    capsys.readouterr()
+    assert train(tmp_path, "--resume", "--iterations", "6", "--set", "save_every=1") == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"multiamp: {run / 'checkpoint.pt'}: cannot write it ([Errno 28] No space left on "
+                       f"device); stopped in iteration 4; {run / 'checkpoint.pt'} keeps iteration 3"), err
+    assert not any("Traceback" in line for line in err)
+    monkeypatch.undo()
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["iteration"] == 3
+    assert not list(run.glob("*.tmp")) and not (run / "lock").exists()
+    assert (run / "config.json").read_text() != "" and config.startswith("{")
