@@ -29,6 +29,7 @@ import argparse
 import csv
 import json
 import math
+import re
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -600,6 +601,27 @@ def steer(obs: torch.Tensor, state: dict, env_cfg: dict) -> torch.Tensor:
     return obs
 
 
+def display_answers(display: str, timeout_s: float = 3.0) -> bool:
+    """Does an X server listen at display ("[host]:N[.screen]")? Its socket, within timeout_s:
+    PyBullet's GUI would wait for ever on one that does not."""
+    import socket
+    host, _, rest = display.rpartition(":")
+    try:
+        number = int(rest.split(".")[0])
+    except ValueError:
+        return False
+    local = host in ("", "unix")
+    family = socket.AF_UNIX if local else socket.AF_INET
+    address = f"/tmp/.X11-unix/X{number}" if local else (host, 6000 + number)
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.settimeout(timeout_s)
+        try:
+            sock.connect(address)
+            return True
+        except OSError:
+            return False
+
+
 def view(path: Path, seconds: float = None) -> str:
     """The policy driving one robot in PyBullet's GUI in real time, steered by keys (view_key),
     with a line of selector, command and measured speed above it; `seconds`: quit after that."""
@@ -608,6 +630,9 @@ def view(path: Path, seconds: float = None) -> str:
     if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
         raise EvalError("--gui needs a display ($DISPLAY is unset); on a headless machine "
                         "`make play` renders the GIF instead")
+    if sys.platform.startswith("linux") and not display_answers(os.environ["DISPLAY"]):
+        raise EvalError(f"--gui: no X server answers at DISPLAY={os.environ['DISPLAY']} within 3 s; "
+                        f"`make play` renders the GIF instead")
     act, config, _ = load_policy(path)
     env_aow.Bullet.mode = pb.GUI
     try:
@@ -616,7 +641,8 @@ def view(path: Path, seconds: float = None) -> str:
         raise EvalError(f"--gui: {err}") from None
     finally:
         env_aow.Bullet.mode = pb.DIRECT
-    (world,), env_cfg = env.worlds, vars(env.cfg)
+    (world,), env_cfg = env.worlds, {name: getattr(getattr(env.cfg, group), name)
+                                     for name, group in env_aow.GROUP_OF.items()}
     p, state, text, obs, steps = world.p, {"style": env_aow.STYLE_WALK, "vx": 0.0, "yaw": 0.0}, -1, env.reset(), 0
     print("keys: 1 walk, 2 duck, 3 stand up, 4 sit down; arrows: vx and yaw rate; space: stop", file=sys.stderr)
     while p.isConnected() and (seconds is None or steps * env.dt < seconds):
@@ -682,6 +708,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run_command(args) -> str:
     """Does what args asks. -> what to print"""
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", args.run_name):
+        raise EvalError(f"--run-name {args.run_name!r}: one folder name under {args.runs_dir} (letters, "
+                        f"digits, '.', '_', '-'; not starting with '.' or '-')")
     run_dir = Path(args.runs_dir) / args.run_name
     path = policy_of(run_dir, args.checkpoint)
     out = None if path.name == "checkpoint.pt" else run_dir       # eval.json beside a shipped policy
@@ -707,6 +736,12 @@ def main(argv=None) -> int:
     except (EvalError, CheckpointError) as err:
         print(f"evaluate: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("\nevaluate: interrupted", file=sys.stderr)
+        return 130
+    except OSError as err:                   # a folder it cannot write, a file where a folder goes
+        print(f"evaluate: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

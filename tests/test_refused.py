@@ -186,3 +186,29 @@ def test_a_full_disk_is_one_line_the_last_checkpoint_stays_and_no_tmp_is_left(tm
     assert torch.load(run / "checkpoint.pt", weights_only=True)["iteration"] == 3
     assert not list(run.glob("*.tmp")) and not (run / "lock").exists()
     assert (run / "config.json").read_text() != "" and config.startswith("{")
+
+
+def test_evaluate_refuses_a_run_name_outside_runs_an_export_onto_a_file_and_a_dead_display(tmp_path, capsys,
+                                                                                           monkeypatch):
+    import time
+    import evaluate
+    runs = tmp_path / "runs"
+    assert evaluate.main(["eval", "--run-name", "../x", "--runs-dir", str(runs)]) == 2
+    assert capsys.readouterr().err.strip() == (f"evaluate: --run-name '../x': one folder name under {runs} "
+                                               f"(letters, digits, '.', '_', '-'; not starting with '.' or '-')")
+    assert not tmp_path.joinpath("x").exists() and not runs.exists()
+    # export onto a file where its folder should go: one line naming it
+    (tmp_path / "afile").write_text("")
+    checkpoint = tmp_path / "r" / "checkpoint.pt"
+    assert multiamp.main(["train", "--preset", "smoke", "--runs-dir", str(tmp_path), "--run-name", "r",
+                          "--no-eval", "--iterations", "1"]) == 0
+    capsys.readouterr()
+    assert evaluate.main(["export", "--checkpoint", str(checkpoint), "--out", str(tmp_path / "afile")]) == 1
+    assert capsys.readouterr().err.strip() == f"evaluate: {tmp_path / 'afile'}: File exists"
+    # a DISPLAY with no X server behind it: one line within seconds, not a hang
+    monkeypatch.setenv("DISPLAY", ":97")
+    t0 = time.monotonic()
+    assert evaluate.main(["play", "--gui", "--checkpoint", str(checkpoint)]) == 2
+    assert time.monotonic() - t0 < 10
+    assert capsys.readouterr().err.strip() == ("evaluate: --gui: no X server answers at DISPLAY=:97 within 3 s; "
+                                               "`make play` renders the GIF instead")
