@@ -19,7 +19,7 @@ normalised per mini-batch and V(terminal observation).
 
 Shell: python tests/bench_ppo.py [--tasks HalfCheetah-v5 Ant-v5] [--seeds 1 2 3]
            [--steps 1000000] [--algos ppo sb3] [--set FIELD=VALUE ...] [--jobs 2]
-           [--out results/bench_ppo] [--tag NAME] [--sb3-style] [--report]
+           [--out runs/bench_ppo] [--tag NAME] [--sb3-style] [--report]  (results/bench_ppo: the kept ones)
 --set changes one PPOConfig field of ppo.py's runs (an ablation); --tag names the result
 files of such a variant; --sb3-style runs ppo.py with ppo.SB3_STYLE (stable-baselines3's
 choices), labelled so in the table. One run is one subprocess on one thread; --jobs of them at once.
@@ -200,7 +200,7 @@ def main() -> int:
     parser.add_argument("--tag", default=None, help="name of this ppo.py variant in the files and the table")
     parser.add_argument("--sb3-style", action="store_true", help="ppo.py with ppo.SB3_STYLE (tag sb3_style)")
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--out", default=str(ROOT / "results" / "bench_ppo"))
+    parser.add_argument("--out", default=str(ROOT / "runs" / "bench_ppo"))  # results/: what the docs keep
     parser.add_argument("--report", action="store_true", help="only the table and curves of the result "
                         "files already in --out (runs nothing)")
     parser.add_argument("--result", default=None, help=argparse.SUPPRESS)      # child process only
