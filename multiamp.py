@@ -547,18 +547,24 @@ class RunLock:
             return ""
 
     def acquire(self):
-        if who := self.holder():
-            raise ConfigError(f"{self.path.parent} is being trained by {who}: wait for it or stop it")
+        """Create the lock (O_EXCL: of two trainers starting at once, one wins); a stale one is
+        replaced, a live one refused."""
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self.path.unlink(missing_ok=True)                          # a stale lock
-            with os.fdopen(os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY), "w") as f:
-                f.write(f"{os.getpid()} {socket.gethostname()}\n")
-        except FileExistsError:                      # another trainer took it a moment ago
-            raise ConfigError(f"{self.path.parent} is being trained by {self.holder()}") from None
+            for _ in range(2):
+                try:
+                    with os.fdopen(os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY), "w") as f:
+                        f.write(f"{os.getpid()} {socket.gethostname()}\n")
+                    self.held = True
+                    return
+                except FileExistsError:
+                    if who := self.holder():
+                        raise ConfigError(f"{self.path.parent} is being trained by {who}: wait for it "
+                                          f"or stop it") from None
+                    self.path.unlink(missing_ok=True)                  # its trainer has gone
         except OSError as err:
             raise ConfigError(f"{self.path.parent}: cannot write here ({err.strerror})") from None
-        self.held = True
+        raise ConfigError(f"{self.path.parent}: its lock keeps coming back; another trainer is starting")
 
     def release(self):
         if self.held:
