@@ -27,7 +27,7 @@ Imports: numpy, torch, tqdm and the project's concept files (evaluate.py after t
 from __future__ import annotations
 
 import argparse
-import csv
+import contextlib
 import glob
 import json
 import math
@@ -36,7 +36,6 @@ import random
 import re
 import shutil
 import signal
-import socket
 import sys
 import time
 from collections import defaultdict
@@ -48,6 +47,8 @@ import torch
 
 from discriminator import MultiStyleDiscriminators
 from ppo import PPO
+from run_files import (FIXED_ON_RESUME, Logger, RunLock, check_checkpoint_fits, keep_checkpoint,  # noqa: F401
+                       load_checkpoint, read_checkpoint, save_checkpoint, write_atomically)
 from train_config import (PRESETS, TASK_STYLES, ConfigError, TrainConfig,  # noqa: F401 (the interface)
                           all_settings, apply_setting, build_config, preset_chain, check_settings, config_from_dict,
                           full_env, parse_setting, setting_default, show)
@@ -147,15 +148,28 @@ def iteration(env, agent, discs, obs, cfg: TrainConfig, it: int):
     curricula.update(env.curriculum_metrics() if hasattr(env, "curriculum_metrics") else {})
     # Alg. 1 lines 7-18: roll out every robot for T steps with pi
     obs = rollout(env, agent, discs, obs, cfg, stats, it)
-    # Alg. 1 lines 19-25: n_updates updates of every D^d on K samples of M^d and B^d
-    disc_metrics = discs.update()
-    # Alg. 1 line 26: update V and pi (standard PPO step using R)
-    ppo_metrics = agent.update()
+    with every_core():       # the workers wait while the learners update: the cores are theirs
+        # Alg. 1 lines 19-25: n_updates updates of every D^d on K samples of M^d and B^d
+        disc_metrics = discs.update()
+        # Alg. 1 line 26: update V and pi (standard PPO step using R)
+        ppo_metrics = agent.update()
     check_learners(it, agent, discs, {**disc_metrics, **ppo_metrics})
     steps = cfg.ppo.num_steps * env.num_envs
     return obs, {"iteration": it + 1, "time/steps_per_s": steps / (time.time() - t0),
                  "time/total_steps": (it + 1) * steps, **stats.summary(), **disc_metrics, **ppo_metrics,
                  **curricula}
+
+
+@contextlib.contextmanager
+def every_core():
+    """torch on every core inside (the roll-out leaves them to the workers: one thread). The
+    updates give the same numbers on 1 and 2 threads (EXPERIMENTS.md#iteration-split)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(os.cpu_count() or 1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def say_where_it_stopped(err: BaseException, it: int, ckpt_path: Path, saved: int) -> None:
@@ -273,62 +287,6 @@ class RolloutStats:
                 **{k: float(np.mean(v)) for k, v in self.episode.items() if v}}
 
 
-class Logger:
-    """Every metric, every iteration, to metrics.csv and TensorBoard events (run_dir/tb)."""
-
-    def __init__(self, run_dir: Path, keep_until=None):    # resume: drop rows after keep_until
-        from torch.utils.tensorboard import SummaryWriter
-        self.path, self.rows, self.keys = run_dir / "metrics.csv", [], []
-        if keep_until is not None:
-            if self.path.exists():
-                with open(self.path) as f:
-                    reader = csv.DictReader(f)
-                    rows, self.keys = list(reader), list(reader.fieldnames or [])
-                rows = self._numbers(rows)
-                self.rows = [r for r in rows if r.get("iteration", 0) <= keep_until]
-            self._rewrite()
-        # on resume, TensorBoard drops the steps after the checkpoint (they are done again)
-        self.tb = SummaryWriter(str(run_dir / "tb"), purge_step=None if keep_until is None else keep_until + 1)
-        self.close = self.tb.close
-
-    def _numbers(self, rows: list) -> list:
-        """The rows as numbers; a cut or garbled LAST row (a crash mid-write) is dropped, saying so."""
-        out = []
-        for i, row in enumerate(rows):
-            try:
-                if None in row or None in row.values():         # too many or too few cells
-                    raise ValueError("cut")
-                out.append({k: float(v) for k, v in row.items() if v != ""})
-            except ValueError:
-                if i + 1 < len(rows):
-                    raise ConfigError(f"{self.path}: row {i + 2} is not numbers; fix or remove the "
-                                      f"file to resume") from None
-                print(f"multiamp: {self.path}: its last row was cut or garbled; dropped, the "
-                      f"{len(out)} before it kept", file=sys.stderr)
-        return out
-
-    def _rewrite(self):               # the whole table: a metric first seen late adds a column
-        tmp = self.path.with_suffix(".tmp")
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=self.keys)
-            w.writeheader()
-            w.writerows(self.rows)
-        os.replace(tmp, self.path)
-
-    def write(self, metrics: dict):
-        self.rows.append(dict(metrics))
-        new = [k for k in metrics if k not in self.keys]
-        if new or not self.path.exists():     # a new column: rewrite; else append one row
-            self.keys += new
-            self._rewrite()
-        else:
-            with open(self.path, "a", newline="") as f:
-                csv.DictWriter(f, fieldnames=self.keys).writerow(metrics)
-        for k, v in metrics.items():
-            if k != "iteration":
-                self.tb.add_scalar(k, v, int(metrics["iteration"]))
-
-
 def catch_stop_signals():
     """First Ctrl-C or SIGTERM: finish the iteration, checkpoint, exit. A second stops at once.
     Returns (interrupted() -> the signal's name or "", restore())."""
@@ -352,75 +310,6 @@ def catch_stop_signals():
     except ValueError:          # not the main thread (e.g. inside some test runners)
         return (lambda: ""), (lambda: None)
     return (lambda: hit[0] if hit else ""), restore
-
-
-# ========== Checkpoints: written atomically (temporary file, then rename), everything to resume
-def save_checkpoint(path: Path, agent, discs, cfg: TrainConfig, iteration: int, samplers=()):
-    """Everything to resume but the simulation, whose episodes restart from a reset. Tensors,
-    numbers, strings, lists and dicts only, so it loads with torch.load(weights_only=True)."""
-    kind, keys, pos, has_gauss, cached = np.random.get_state()
-    state = {"iteration": iteration,
-             "ppo": agent.state_dict(),            # policy, value, optimiser, lr, obs normaliser
-             "discs": discs.state_dict(),          # every D^i, its normaliser, optimiser, buffer
-             "config": json.loads(json.dumps(asdict(cfg))),          # tuples as lists
-             "rng": {"torch": torch.get_rng_state(), "numpy": [kind, torch.from_numpy(keys.astype(np.int64)),
-                                                               pos, has_gauss, cached],
-                     "python": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
-                     "samplers": [s.state_dict() if hasattr(s, "state_dict") else None for s in samplers]}}
-    write_atomically(path, lambda tmp: torch.save(state, tmp))
-
-
-def write_atomically(path: Path, write) -> None:
-    """write(tmp) then rename onto path: path is the old file or the new one, never half of one;
-    a failed write (read-only, a full disk) removes tmp and raises an OSError naming path."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException as err:
-        tmp.unlink(missing_ok=True)
-        if isinstance(err, (OSError, RuntimeError)):           # torch.save's full disk: RuntimeError
-            raise OSError(getattr(err, "errno", None), f"cannot write it ({str(err).splitlines()[0][:120]})",
-                          str(path)) from None
-        raise
-
-
-def keep_checkpoint(path: Path, cfg: TrainConfig, iteration: int) -> None:
-    """A copy of the checkpoint of a late iteration: the late policies can be compared
-    (evaluate.py eval --checkpoint runs/<run>/kept/<iteration>/checkpoint.pt, eval.json beside)."""
-    if cfg.keep_from and iteration >= cfg.keep_from:
-        kept = path.parent / "kept" / str(iteration)
-        kept.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(path, kept / path.name)
-
-
-def read_checkpoint(path: Path) -> dict:
-    """ppo.load_run (weights_only=True) of a checkpoint with everything a resume needs;
-    a ConfigError naming the file if it is not one."""
-    from ppo import CheckpointError, load_run
-    try:
-        return load_run(path, keys=("iteration", "ppo", "discs", "config", "rng"))
-    except CheckpointError as err:
-        raise ConfigError(str(err)) from None
-
-
-def load_checkpoint(path: Path, agent, discs, samplers=()) -> int:
-    """Restore agent and discriminators and the RNG streams; returns the iteration."""
-    state = read_checkpoint(path)
-    try:
-        agent.load_state_dict(state["ppo"])
-        discs.load_state_dict(state["discs"])
-    except (RuntimeError, AssertionError, KeyError) as err:
-        raise ConfigError(f"{path}: does not fit these settings ({str(err).splitlines()[0][:160]})") from None
-    for sampler, s in zip(samplers, state["rng"].get("samplers", [])):
-        if s is not None:
-            sampler.load_state_dict(s)
-    torch.set_rng_state(state["rng"]["torch"])
-    kind, keys, pos, has_gauss, cached = state["rng"]["numpy"]
-    np.random.set_state((kind, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
-    version, internal, gauss = state["rng"]["python"]
-    random.setstate((version, tuple(internal), gauss))
-    return int(state["iteration"])
 
 
 # ========== The wheeled ANYmal: environment, motion data M^i, checks before any training
@@ -512,9 +401,6 @@ CLI_FIELDS = ("preset", "num_envs", "iterations", "seed", "device", "run_name", 
 
 RUN_FILES = ("checkpoint.pt", "checkpoint.pt.tmp", "kept", "config.json", "metrics.csv", "metrics.tmp", "tb",
              "eval.json", "play.gif", "curves.png", "policy.pt")
-# what shapes the networks, buffers and robots of a run: a resumed run keeps them
-FIXED_ON_RESUME = ("preset", "num_envs", "seed", "clips", "ppo.actor_hidden", "ppo.critic_hidden",
-                   "ppo.normalize_obs", "disc.hidden", "disc.buffer_capacity")
 
 
 def run_folder(args) -> Path:
@@ -526,70 +412,6 @@ def run_folder(args) -> Path:
         raise ConfigError(f"--run-name {name!r}: one folder name under {args.runs_dir} "
                           f"(letters, digits, '.', '_', '-'; not starting with '.' or '-')")
     return Path(args.runs_dir) / name
-
-
-class RunLock:
-    """runs/<run>/lock: one trainer per run folder. It holds "pid host"; a lock whose pid is
-    gone from this host is stale and taken over. acquire() refuses a live one in one line."""
-
-    def __init__(self, run_dir: Path):
-        self.path, self.held = run_dir / "lock", False
-        self.made = [d for d in (run_dir, *run_dir.parents) if not d.exists()]   # folders the lock makes
-
-    def holder(self) -> str:
-        """"pid P on H" of a live lock, or "" (none, or stale)."""
-        try:
-            pid, host = self.path.read_text().split()
-            if host == socket.gethostname():
-                os.kill(int(pid), 0)                 # ProcessLookupError: that trainer has gone
-            return f"pid {pid} on {host}"
-        except (OSError, ValueError):                # no lock, gone, or garbled: nobody holds it
-            return ""
-
-    def acquire(self):
-        """Create the lock (O_EXCL: of two trainers starting at once, one wins); a stale one is
-        replaced, a live one refused."""
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            for _ in range(2):
-                try:
-                    with os.fdopen(os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY), "w") as f:
-                        f.write(f"{os.getpid()} {socket.gethostname()}\n")
-                    self.held = True
-                    return
-                except FileExistsError:
-                    if who := self.holder():
-                        raise ConfigError(f"{self.path.parent} is being trained by {who}: wait for it "
-                                          f"or stop it") from None
-                    self.path.unlink(missing_ok=True)                  # its trainer has gone
-        except OSError as err:
-            raise ConfigError(f"{self.path.parent}: cannot write here ({err.strerror})") from None
-        raise ConfigError(f"{self.path.parent}: its lock keeps coming back; another trainer is starting")
-
-    def release(self):
-        if self.held:
-            self.path.unlink(missing_ok=True)
-            for folder in self.made:                 # refused before anything else was written
-                if not any(folder.iterdir()):
-                    folder.rmdir()
-            self.held = False
-
-
-def check_checkpoint_fits(saved: TrainConfig, run_dir: Path) -> None:
-    """A checkpoint copied in from another run is refused: its FIXED_ON_RESUME settings must
-    be those of the folder's config.json (where it has one)."""
-    folder = run_dir / "config.json"
-    if not folder.exists():
-        return
-    try:
-        mine = all_settings(config_from_dict(json.loads(folder.read_text())))
-    except (ValueError, KeyError, TypeError, AttributeError) as err:
-        raise ConfigError(f"{folder}: not a run's config.json ({type(err).__name__}: {err})") from None
-    theirs = all_settings(saved)
-    for key in FIXED_ON_RESUME:
-        if json.dumps(mine[key]) != json.dumps(theirs[key]):
-            raise ConfigError(f"--resume: {run_dir / 'checkpoint.pt'} is of another run: its {key} is "
-                              f"{json.dumps(theirs[key])}, config.json's {json.dumps(mine[key])}")
 
 
 def config_for_run(args, run_dir: Path) -> TrainConfig:

@@ -20,11 +20,12 @@ THIRD_PARTY = {
     "env_aow.py": {"numpy", "torch", "pybullet", "pybullet_data", "motion_data", "workers", "aow_config"},
     "aow_config.py": {"numpy", "motion_data"},
     "train_config.py": {"torch", "ppo", "discriminator", "motion_data", "aow_config"},
+    "run_files.py": {"numpy", "torch", "ppo", "train_config"},
     "workers.py": {"numpy"},
     "evaluate.py": {"numpy", "torch", "pybullet", "matplotlib", "PIL", "onnx", "env_aow", "ppo", "motion_data",
                     "style_fidelity"},
     "style_fidelity.py": {"numpy", "torch", "motion_data"},
-    "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "aow_config", "train_config", "ppo", "discriminator", "motion_data",
+    "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "aow_config", "train_config", "run_files", "ppo", "discriminator", "motion_data",
                     "evaluate"},
 }
 
