@@ -224,6 +224,8 @@ def checked_value(key: str, value, current):
 def apply_setting(cfg: TrainConfig, key: str, value) -> None:
     """Set one dotted key (the form of PRESETS and of --set) on cfg, type-checked."""
     value = copy.deepcopy(checked_value(key, value, setting_default(cfg, key)))   # PRESETS stay
+    if key == "schedule":                                      # --set's JSON names iterations "1200"
+        value = {int(k) if isinstance(k, str) and k.isdigit() else k: v for k, v in value.items()}
     parts = key.split(".")
     if parts[0] == "env":                                      # env.<group>.<name>
         cfg.env.setdefault(parts[1], {})[parts[2]] = value

@@ -25,7 +25,8 @@ REFUSED = [
     (["--seed", "-1"], "seed=-1: must be in [0, 2^32 - 1] (numpy's seeds)"),
     (["--seed", str(2**40)], f"seed={2**40}: must be in [0, 2^32 - 1] (numpy's seeds)"),
     (["--device", "mps"], "device='mps': use cpu or cuda (the networks' device)"),
-    (["--set", "schedule={\"5\": {\"env.control.kp\": 1.0}}"], "schedule: iteration '5' must be an int >= 0"),
+    (["--set", "schedule={\"5\": {\"env.control.kp\": 1.0}}"], "schedule 5: env.control.kp cannot change mid-run"),
+    (["--set", "schedule={\"x\": {\"env.tasks.sit_buffer_s\": 1.0}}"], "schedule: iteration 'x' must be an int >= 0"),
 ]
 
 
