@@ -242,14 +242,9 @@ def env_config(**settings) -> EnvConfig:
     return with_settings(EnvConfig(), **settings)
 
 
-def flat_settings(cfg: EnvConfig) -> dict:
-    """Every setting as "group.name" -> value (num_envs, seed, task_weights by their names)."""
-    out = {}
-    for key, value in dataclasses.asdict(cfg).items():
-        out.update({f"{key}.{k}": v for k, v in value.items()} if isinstance(value, dict) else {key: value})
-    return out
-
-
+def by_name(cfg: EnvConfig) -> dict:
+    """Every grouped setting by its field name alone (unique over the groups): name -> value."""
+    return {name: getattr(getattr(cfg, group), name) for name, group in GROUP_OF.items()}
 
 
 def upgrade_settings(env: dict) -> tuple:

@@ -79,7 +79,7 @@ import torch
 
 from aow_config import (FRONT_WHEELS, NUM_TASKS, Q0, Q0_LEG, REWARD_TERMS, SCHEDULABLE, TASK_DUCK,  # noqa: F401
                         TASK_STANDUP, TASK_WALK, EnvConfig, Tasks, check_config, env_config, regrouped,
-                        task_shares, with_settings, GROUP_OF, scheduled, upgrade_settings)  # (the settings' interface)
+                        task_shares, with_settings, GROUP_OF, by_name, scheduled, upgrade_settings)  # (the settings' interface)
 from workers import WorkerError, WorkerPool, concat_results  # noqa: F401 (the env's error)
 from motion_data import phi, PHI_DIM, FRAME_DIM, FRAME_SLICES, JOINT_NAMES, LEG_JOINTS, WHEEL_JOINTS
 
@@ -984,6 +984,10 @@ class AowEnv(WorkerPool):
         (multiamp.py's schedule): each is read live, at the next step or reset."""
         if unknown := set(changes) - SCHEDULABLE:
             raise ValueError(f"EnvConfig: {sorted(unknown)} cannot change mid-run; these can: {sorted(SCHEDULABLE)}")
+        now = by_name(self.cfg)
+        changes = {key: v for key, v in changes.items() if now[key.split(".")[1]] != v}
+        if not changes:                          # the schedule's usual iteration: nothing new
+            return
         cfg = with_settings(self.cfg, **regrouped(changes))
         check_config(cfg)
         self.cfg = cfg

@@ -326,8 +326,7 @@ ROBOT_KEYS = ("actuator_model", "actuator_tau_s", "actuator_latency_steps", "act
 def settings_by_name(config: dict) -> dict:
     """A run's env settings at its last iteration, by field name (EnvConfig's defaults for
     those it predates)."""
-    cfg = env_config(config)
-    return {name: getattr(getattr(cfg, group), name) for name, group in env_aow.GROUP_OF.items()}
+    return env_aow.by_name(env_config(config))
 
 
 def robot_settings(config: dict) -> dict:
@@ -641,8 +640,7 @@ def view(path: Path, seconds: float = None) -> str:
         raise EvalError(f"--gui: {err}") from None
     finally:
         env_aow.Bullet.mode = pb.DIRECT
-    (world,), env_cfg = env.worlds, {name: getattr(getattr(env.cfg, group), name)
-                                     for name, group in env_aow.GROUP_OF.items()}
+    (world,), env_cfg = env.worlds, env_aow.by_name(env.cfg)
     p, state, text, obs, steps = world.p, {"style": env_aow.STYLE_WALK, "vx": 0.0, "yaw": 0.0}, -1, env.reset(), 0
     print("keys: 1 walk, 2 duck, 3 stand up, 4 sit down; arrows: vx and yaw rate; space: stop", file=sys.stderr)
     while p.isConnected() and (seconds is None or steps * env.dt < seconds):

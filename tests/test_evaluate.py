@@ -226,7 +226,7 @@ def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     evaluate.env_aow.check_config(evaluate.env_config(trained, num_envs=2, task_weights=(0.0, 1.0, 0.0)))
     changed = {}
     drive = {"actuator_model": True, "actuator_saturation_nm": 120.0}     # what the run's robot lacks of it
-    by_name = lambda c: {n: getattr(getattr(c, g), n) for n, g in evaluate.env_aow.GROUP_OF.items()}  # noqa: E731
+    by_name = evaluate.env_aow.by_name
     drive = {k: v for k, v in drive.items() if by_name(calm)[k] != v}
     for name, overrides in evaluate.ROBUSTNESS.items():
         cfg = by_name(evaluate.env_config(trained, num_envs=2, **overrides))
