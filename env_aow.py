@@ -8,8 +8,8 @@ random and timed pushes, an actuator model for the legs.
 
 rsl_rl VecEnv manner: step(actions) -> (obs, rewards, dones, extras), torch at the interface,
 numpy inside, in DIRECT Bullet worlds (class World) of <= robots_per_world robots spread over
-num_workers processes (0: this one). One step = one policy step at 50 Hz = 4 physics steps of
-0.005 s (legged_gym). Legs: PD in TORQUE_CONTROL every physics step, tau = kp (q0 + 0.5 a - q)
+num_workers processes (0: this one). One step = one policy step at 50 Hz = env.sim.substeps
+physics steps (4 of 0.005 s: legged_gym). Legs: PD in TORQUE_CONTROL every physics step, tau = kp (q0 + 0.5 a - q)
 - kd qd, clipped to 80 Nm. Wheels: target wheel_vel_scale * a, Bullet's implicit velocity motor.
 World.step runs legged_gym's stages: actions and pushes, physics, then post_physics_step: state
 read, blow-ups, check_termination, compute_reward, counters and commands, the outputs, reset_idx
@@ -28,7 +28,7 @@ Observation (O = 63), in this order, with its scale:
   cols 60-62  duck only, else 0: x_goal - x, x_table_front - x, x_table_back - x (world x, m)
 
 Rewards: each term is weight * value * dt (legged_gym, reward_dt_scale); extras["rew_terms"]:
-the weighted terms, extras["rew_masks"]: where each applies. Choices: at table1_terms, table2_terms.
+the weighted terms, extras["rew_masks"]: where each applies; the terms: aow_config.REWARD_TERMS.
 Two duck options beyond the paper, off by default: `table`, a term while the robot touches its
 table (with table_terminates off), and duck_cmd_vx, a forward command with Table I's tracking.
 Terminations: trunk or hip on the ground; thigh or shank on the ground (walk and duck); the
@@ -49,16 +49,11 @@ Workers (workers.py, AowEnv's base class WorkerPool): one process per core; a wo
 dies, raises or hangs stops them all with a WorkerError naming it. Builds of >= 1024 robots
 report progress on stderr.
 
-Rough terrain (terrain, off by default): walk robots on tiles of bumps beside the grid, a
-level per robot moved by Rudin et al.'s curriculum; phi's base height is taken above the
-ground under the base; the observation stays blind (no height scan).
-Drive stand-in (actuator_model, off by default): each leg target reaches its drive
-actuator_latency_steps physics steps late (the bus), the drive's PD runs on fresh q, qd and its
-torque follows through a first-order lag (actuator_tau_s); a delay inside the PD loop instead
-shook a standing robot's legs (EXPERIMENTS.md#drive-in-the-loop). With actuator_saturation_nm
-> 0 the drive's torque also follows an electric motor's torque-speed curve (torque_speed_clip).
-Left out: the learned actuator network (the stand-in above), terrain
-types beyond bumps (slopes, stairs), GPU simulation.
+Sec. III-C's parts of World, each off by default: RoughTerrain (phi's base height is taken
+above the ground under the base; the observation stays blind, no height scan), Pushes, and
+DriveModel, a stand-in for the learned actuator network.
+Left out: the actuator network itself, terrain types beyond bumps (slopes, stairs), GPU
+simulation.
 Imports: numpy, torch (interface only), pybullet, the standard library, motion_data (phi), workers (the processes).
 Dimensions: N robots, n of one world, O = 63 obs, A = J = 16 actions/joints, L = 12 leg joints,
 P = 50 phi columns, C = 57 motion-frame columns.
