@@ -147,6 +147,9 @@ REWARD_TERMS = {
     "wheels":      (-0.003, "standing_up", lambda x: np.sum(x.qd[:, FRONT_WHEELS] ** 2, 1) * (1 - x.front)),
     "shoulder":    (-1.0,  "standing_up", lambda x: np.sum(x.q[:, HAA] ** 2, 1)),
     "stand_pose":  (1.0,   "standing_up", lambda x: np.exp(-0.1 * np.sum((x.q[:, HIND_LEG] - Q0[HIND_LEG]) ** 2, 1))),
+    # not in the paper, 0 here: the squared yaw rate about the world's vertical, so that a
+    # stand-up holds its heading (the stand-up teacher's recording is the sit-down's data)
+    "yaw_rate":    (0.0,   "standing_up", lambda x: x.ang_w[:, 2] ** 2),
     # navigation on two wheels, exp(-4 ||.||^2) s: the base z axis points backwards, x is the yaw axis
     "track_lin":   (2.0,   "navigating", lambda x: np.exp(-4 * (x.cmd[:, 0] + x.lin_b[:, 2]) ** 2) * x.standing),
     "track_ang":   (2.0,   "navigating", lambda x: np.exp(-4 * (x.cmd[:, 2] - x.ang_b[:, 0]) ** 2) * x.standing),

@@ -819,7 +819,7 @@ class World(Scene, RoughTerrain, Pushes, DriveModel):
         velocities, alpha, p_z, f (front), s (standing), x_goal - x."""
         legs_only = self.cfg.rewards.sit_dof_vel_legs_only
         return SimpleNamespace(tau=self.tau, q=self.q, qd=self.qd, qd_prev=self.qd_prev, dt=self.dt,
-                               cmd=tr.command, lin_b=self.lin_b, ang_b=self.ang_b, alpha=self.alpha,
+                               cmd=tr.command, lin_b=self.lin_b, ang_b=self.ang_b, ang_w=self.ang_w, alpha=self.alpha,
                                height=self.height, front=self.front_c.astype(float),
                                standing=self.standing.astype(float), table_c=self.table_c,
                                goal_dx=self.goal_x - self.pos[:, 0],

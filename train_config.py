@@ -111,6 +111,9 @@ SEC_3C = {
     "env.disturb.randomize_payload": (True, "legged_gym's domain randomisation"),
     "env.terrain.on": (True, "Sec. III-C: rough terrain, Rudin et al.'s curriculum (the walk)"),
 }
+# the students' drive (Sec. III-C, D25) on the teachers' robot: legs bounded by the
+# torque-speed curve, wheels free up to their own limit, so the clips are motion it can make
+TEACHER_DRIVE = {key: SEC_3C[key] for key in ("env.control.actuator_model", "env.control.actuator_saturation_nm")}
 PRESETS = {
     "paper": {"about": "`make train`: Sec. III's three tasks, walk, duck, stand-up [1, 1, 5], with Sec. III-C, "
                        "sized for 2 CPU cores", "set": {
@@ -160,7 +163,7 @@ PRESETS = {
                      "set": {"task_weights": ((1.0, 0.0, 0.0), "walking only"),
                              "clips": ({}, "data-free: the task reward alone (Table I)"),
                              "standup_rsi": (0.0, "no stand-up robots"),
-                             "env.control.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
+                             **TEACHER_DRIVE,
                              "ppo.entropy_coef": (0.0, "D18: without it the mean action learns to turn"),
                              "iterations": (1500, "D21: its mean action follows 19 of 30 commands by then")}},
     "standup_teacher": {"base": "all", "about": "the stand-up task alone, data-free: records data/standup.json",
@@ -168,8 +171,9 @@ PRESETS = {
                                 "clips": ({}, "data-free: the task reward alone (Sec. III-B)"),
                                 "standup_rsi": (0.0, "no start from any clip"),
                                 "env.tasks.walk_prefix_s": ((0.0, 0.0), "no walking first"),
-                                "env.control.leg_speed_cap": (7.5, "D22: legs no faster than the URDF's 7.5 rad/s"),
+                                **TEACHER_DRIVE,
                                 "env.tasks.hop_limit_m": (0.05, "D23: a roll onto the hind wheels, not a hop"),
+                                "env.rewards.yaw_rate": (-0.25, "D22: the rise holds its heading (the sit-down's data)"),
                                 "iterations": (500, "D21: stands up by then; by 800 only with a wobble")}},
     # the other five configurations of Sec. III: `paper` with other task weights; styles of
     # absent tasks have no data
