@@ -383,7 +383,7 @@ def record_duck(s: DuckSettings = S):
 
 def make_duck(s: DuckSettings = S):
     clip, info = record_duck(s)
-    path = md.save_clip(clip, DATA / "duck.json")
+    path = md.save_clip(md.check_physics(clip), DATA / "duck.json")   # motion the robot can make
     top = info["table"][2] - TRUNK_HALF[2]
     print(f"duck: cost {info['cost0']:.1f} -> {info['cost']:.3f} "
           + ", ".join(f"{k} {v:.3g}" for k, v in info["terms"].items()))

@@ -81,9 +81,11 @@ class GenSettings:
     standup_hop_m: float = 0.05
     """m both hind wheels may leave the ground in a stand-up recording: a roll onto them, not a
     hop, whose reversal no sit-down can follow (README D23)."""
-    leg_vel_limit: float = 7.5
-    """rad/s, velocity limit of the leg joints in robot/aow.urdf: a teacher recording faster
-    than that is refused (Bullet holds it only where env.control.leg_speed_cap says so: D22)."""
+    standup_max_turn_deg: float = 20.0
+    """degrees the stand-up's heading may change from its first frame: the sit-down, its
+    reversal, starts where a robot told to sit with no yaw command can be (chosen)."""
+    standup_max_yaw_rate: float = 1.0
+    """rad/s about the vertical, at most, in a stand-up recording (chosen, as the turn)."""
 
 
 S = GenSettings()
@@ -143,15 +145,6 @@ def walk_name(vx: float, yaw: float) -> str:
     return f"walk_vx{vx:+.1f}_yaw{yaw:+.1f}.json"
 
 
-def too_fast(frames: np.ndarray, s: GenSettings = S):
-    """The first leg joint above s.leg_vel_limit: (frame, joint name, rad/s), or None."""
-    qd = np.abs(frames[:, md.FRAME_SLICES["joint_vel"]][:, md.LEG_JOINTS])          # (F, L)
-    if qd.max() <= s.leg_vel_limit:
-        return None
-    k, j = np.argwhere(qd > s.leg_vel_limit)[0]
-    return int(k), md.JOINT_NAMES[md.LEG_JOINTS[j]], float(qd[k, j])
-
-
 def record_walk_teacher(act, config, s: GenSettings = S):
     """One recording per (vx, yaw) of s.teacher_walk_commands after s.walk_settle_s of driving.
     -> kept [(Clip, (vx, yaw))], left out [((vx, yaw), why)]"""
@@ -171,8 +164,10 @@ def record_walk_teacher(act, config, s: GenSettings = S):
         if abs(got[0] - vx) > s.walk_tol_vx or abs(got[1] - yaw) > s.walk_tol_yaw:
             left_out.append(((vx, yaw), f"drove vx {got[0]:+.2f} m/s, yaw {got[1]:+.2f} rad/s"))
             continue
-        if fast := too_fast(frames, s):
-            left_out.append(((vx, yaw), f"{fast[1]} at {fast[2]:.1f} rad/s > {s.leg_vel_limit}"))
+        try:
+            md.check_physics(md.Clip(walk_name(vx, yaw), frames, s.dt, "Clamp"))
+        except md.MotionFileError as err:       # motion the robot cannot make: not data
+            left_out.append(((vx, yaw), str(err)))
             continue
         down = (np.abs(wheel_heights(frames) - WHEEL_RADIUS) < 0.005).sum(1)     # (F,)
         if down.min() < s.walk_support:
@@ -234,10 +229,26 @@ def record_standup(act, config, s: GenSettings = S) -> md.Clip:
     if (lift := hind_lift(frames[:end + 1])).max() > s.standup_hop_m:
         raise RecordError(f"stand-up teacher: both hind wheels {lift.max():.3f} m off the ground at "
                           f"{np.argmax(lift) * s.dt:.2f} s, above {s.standup_hop_m} m (a hop)")
-    if fast := too_fast(frames[:end + 1], s):
-        raise RecordError(f"stand-up teacher: {fast[1]} at {fast[2]:.1f} rad/s at {fast[0] * s.dt:.2f} s, "
-                          f"above the URDF's {s.leg_vel_limit} rad/s")
-    return md.Clip("standup.json", frames[:end + 1], s.dt, "Clamp")
+    clip = md.Clip("standup.json", frames[:end + 1], s.dt, "Clamp")
+    check_heading(clip, s)
+    try:
+        return md.check_physics(clip)
+    except md.MotionFileError as err:
+        raise RecordError(f"stand-up teacher: {err}") from None
+
+
+def check_heading(clip: md.Clip, s: GenSettings = S):
+    """RecordError if the stand-up turns by more than s.standup_max_turn_deg from its first
+    frame or yaws faster than s.standup_max_yaw_rate (the heading of the base's lateral axis,
+    which the pitch onto the hind wheels leaves as it is)."""
+    turn, yaw_rate = md.heading_and_yaw_rate(clip.frames)
+    turn = np.degrees(turn - turn[0])
+    if abs(turn[k := int(np.argmax(np.abs(turn)))]) > s.standup_max_turn_deg:
+        raise RecordError(f"stand-up teacher: {clip.name}, frame {k}: the heading turned {turn[k]:+.0f} "
+                          f"degrees, more than {s.standup_max_turn_deg:g}")
+    if abs(yaw_rate[k := int(np.argmax(np.abs(yaw_rate)))]) > s.standup_max_yaw_rate:
+        raise RecordError(f"stand-up teacher: {clip.name}, frame {k}: yaw rate {yaw_rate[k]:+.2f} rad/s, "
+                          f"beyond +-{s.standup_max_yaw_rate:g}")
 
 
 def wheel_heights(f: np.ndarray) -> np.ndarray:

@@ -149,9 +149,8 @@ def test_clip_loads_validates_and_stays_inside_the_joint_limits(path):
     # Bullet's joint limits are soft: the recorded HAA joints overshoot them by up to 0.027 rad
     # (measured, the stand-up); a clip beyond that was not made by this robot
     assert (q >= lim[:, 0] - 0.03).all() and (q <= lim[:, 1] + 0.03).all(), "a joint outside its URDF limits"
-    # the leg joints also keep to the 7.5 rad/s velocity limit of the URDF (the teachers reach it)
-    assert np.abs(c.frames[:, md.FRAME_SLICES["joint_vel"]][:, md.LEG_JOINTS]).max() <= 7.5
     assert md.phi_of_clip(c).shape == (c.num_frames, md.PHI_DIM)
+    md.check_physics(c)                       # no clamp, wheels that roll, no spin
 
 
 @pytest.mark.parametrize("path", WALKS + [DATA / "duck.json"], ids=lambda p: p.stem)
@@ -476,16 +475,6 @@ def test_score_writes_the_teachers_table_against_the_clips_in_data(tmp_path, mon
     assert table["style"]["walk"]["nn_distance"] == pytest.approx(0.0, abs=1e-3)
     with pytest.raises(gen.RecordError, match="standup_teacher/policy.pt: no such teacher"):
         gen.score_teachers(("standup_teacher",), robots=2)
-
-
-def test_too_fast_names_the_first_leg_joint_over_the_urdf_limit():
-    f = np.zeros((3, md.FRAME_DIM))
-    assert gen.too_fast(f) is None
-    f[2, 29 + 15] = 50.0                  # joint 15 = RH_WHEEL: wheels may spin fast
-    f[1, 29 + 6] = -7.6                   # joint 6 = RF_KFE, frame 1: 7.6 > 7.5
-    assert gen.too_fast(f) == (1, "RF_KFE", pytest.approx(7.6))
-    f[1, 29 + 6] = 7.5                    # at the limit: allowed
-    assert gen.too_fast(f) is None
 
 
 def test_hind_lift_is_the_lower_hind_wheels_gap_and_moves_with_the_base():
