@@ -222,8 +222,23 @@ def evaluate(path: Path, episodes: int = 32, seed: int = 12345, out_dir: Path = 
     table = {"checkpoint": str(path), "iteration": iteration, "robots": episodes}
     styled = skill_rows(table, act, config, episodes, seed)
     table["style"] = {name: style_score(name, *records) for name, records in styled.items()}
+    if accuracy := disc_accuracy(Path(path), iteration):
+        table["disc_accuracy"] = accuracy
     write_eval(Path(out_dir or Path(path).parent) / "eval.json", table)
     return table
+
+
+def disc_accuracy(checkpoint: Path, iteration: int, last: int = 500) -> dict:
+    """Each D^i's accuracy (policy vs data, metrics.csv's disc/<style>/accuracy) averaged over
+    the last `last` iterations up to the checkpoint's, from the run's metrics.csv beside it (or
+    two folders up, for kept/<it>/checkpoint.pt); {} for a policy without one."""
+    run = next((d for d in (checkpoint.parent, checkpoint.parents[2] if len(checkpoint.parents) > 2 else None)
+                if d is not None and (d / "metrics.csv").is_file()), None)
+    if run is None:
+        return {}
+    rows = [r for r in read_metrics(run) if iteration - last < int(r["iteration"]) <= iteration]
+    keys = [k for k in (rows[0] if rows else {}) if k.startswith("disc/") and k.endswith("/accuracy")]
+    return {k.split("/")[1]: mean_or_nan(np.array([float(r[k]) for r in rows if r[k]])) for k in keys}
 
 
 def skill_rows(table: dict, act, config: dict, episodes: int, seed: int) -> dict:

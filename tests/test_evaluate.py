@@ -445,3 +445,16 @@ def test_curves_of_a_data_free_run_draw_without_a_warning(tmp_path):
     assert out == run / "curves.png" and out.stat().st_size > 0
     with pytest.raises(evaluate.EvalError, match=r"^\S*nowhere/metrics.csv not found$"):
         evaluate.read_metrics(tmp_path / "nowhere")
+
+
+def test_disc_accuracy_is_the_mean_of_the_last_500_iterations_up_to_the_checkpoint(tmp_path):
+    # iterations 1-700: walk's D at 1.0 up to 100, then 0.5; the sit D logs every other row
+    rows = ["iteration,disc/walk/accuracy,disc/sit/accuracy,disc/walk/loss"]
+    rows += [f"{it},{1.0 if it <= 100 else 0.5},{0.8 if it % 2 else ''},0.1" for it in range(1, 701)]
+    (tmp_path / "metrics.csv").write_text("\n".join(rows) + "\n")
+    # at 600: iterations 101-600, all 0.5; sit: the odd ones, 0.8
+    assert evaluate.disc_accuracy(tmp_path / "checkpoint.pt", 600) == {"walk": 0.5, "sit": pytest.approx(0.8)}
+    # at 300: 1-300, (100 x 1.0 + 200 x 0.5) / 300 = 2/3; a kept checkpoint finds it two up
+    kept = tmp_path / "kept" / "300" / "checkpoint.pt"
+    assert evaluate.disc_accuracy(kept, 300)["walk"] == pytest.approx(2 / 3)
+    assert evaluate.disc_accuracy(tmp_path / "elsewhere" / "policy.pt", 300) == {}
