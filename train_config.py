@@ -174,7 +174,11 @@ PRESETS = {
                                 **TEACHER_DRIVE,
                                 "env.tasks.hop_limit_m": (0.05, "D23: a roll onto the hind wheels, not a hop"),
                                 "env.rewards.yaw_rate": (-0.25, "D22: the rise holds its heading (the sit-down's data)"),
-                                "iterations": (500, "D21: stands up by then; by 800 only with a wobble")}},
+                                "env.control.drive_share": (0.0, "D25: the stand-up found first, as `paper`'s"),
+                                "iterations": (800, "D21: 200 iterations on the drive alone after its ramp")},
+                        "schedule": {300: {"env.control.drive_share": (
+                            {"ramp": [0.0, 1.0], "until": 600},
+                            "D25: the drive in a share of new episodes rising to all, as `paper`'s")}}},
     # the other five configurations of Sec. III: `paper` with other task weights; styles of
     # absent tasks have no data
     "standup_only": {"base": "paper", "about": "Sec. III: the stand-up alone", "set": {
