@@ -26,7 +26,6 @@ Dimensions: T steps, N robots, P = 50 phi dims.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import re
@@ -39,6 +38,7 @@ import pybullet as pb
 import torch
 
 import env_aow
+import figures
 import motion_data as md
 import ppo
 import style_fidelity
@@ -236,7 +236,7 @@ def disc_accuracy(checkpoint: Path, iteration: int, last: int = 500) -> dict:
                 if d is not None and (d / "metrics.csv").is_file()), None)
     if run is None:
         return {}
-    rows = [r for r in read_metrics(run) if iteration - last < int(r["iteration"]) <= iteration]
+    rows = [r for r in figures.read_metrics(run) if iteration - last < int(r["iteration"]) <= iteration]
     keys = [k for k in (rows[0] if rows else {}) if k.startswith("disc/") and k.endswith("/accuracy")]
     return {k.split("/")[1]: mean_or_nan(np.array([float(r[k]) for r in rows if r[k]])) for k in keys}
 
@@ -482,48 +482,6 @@ def export_onnx(torchscript: Path, out: Path) -> Path:
 
 
 # ========== play: a scripted tour of the skills as a GIF, learning-curve plots, TorchScript
-PLOTS = (("train/reward", "train/task_reward", "train/style_reward"),
-         ("episode/stand_duration_s", "episode/length_s"), ("disc/walk/d_data", "disc/walk/d_policy",
-         "disc/duck/d_data", "disc/duck/d_policy", "disc/sit/d_data", "disc/sit/d_policy"),
-         ("rew/lin_vel", "rew/ang_vel", "rew/duck", "rew/alpha", "rew/track_lin", "rew/sit_down"))
-
-
-def read_metrics(run_dir: Path) -> list:
-    path = run_dir / "metrics.csv"
-    if not path.is_file():
-        raise EvalError(f"{path} not found")
-    with open(path) as f:
-        return list(csv.DictReader(f))
-
-
-def curve_points(rows: list, key: str) -> np.ndarray:
-    """(iteration, value) of every metrics.csv row that logged key. -> (n, 2)"""
-    return np.array([(float(r["iteration"]), float(r[key])) for r in rows if r.get(key)]).reshape(-1, 2)
-
-
-def plot_curves(run_dir: Path) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    rows = read_metrics(run_dir)
-    fig, axes = plt.subplots(1, len(PLOTS), figsize=(5 * len(PLOTS), 3.5))
-    for ax, keys in zip(axes, PLOTS):
-        for key in keys:
-            pts = curve_points(rows, key)
-            if len(pts):
-                ax.plot(pts[:, 0], pts[:, 1], label=key)
-        ax.set_xlabel("iteration")
-        if ax.lines:                                   # a data-free run logs no disc/* columns
-            ax.legend(fontsize=7)
-        else:
-            ax.set_title("not logged by this run", fontsize=7)
-    fig.tight_layout()
-    out = run_dir / "curves.png"
-    fig.savefig(out, dpi=80)
-    plt.close(fig)
-    return out
-
-
 def play(path: Path, run_dir: Path) -> str:
     """Robot 0 walks, then ducks under its table; robot 1 walks, stands up, drives on two
     wheels and sits down: every selector change of the paper's showcase, as play.gif."""
@@ -554,7 +512,7 @@ def play(path: Path, run_dir: Path) -> str:
     if path.name == "checkpoint.pt":
         wrote.append(f"{export_policy(path, run_dir)} (TorchScript, policy.json beside it)")
     if (run_dir / "metrics.csv").exists():
-        wrote.append(str(plot_curves(run_dir)))
+        wrote.append(str(figures.plot_curves(run_dir)))
     return "wrote " + ", ".join(wrote)
 
 
@@ -710,6 +668,12 @@ def build_parser() -> argparse.ArgumentParser:
     x = sub.add_parser("export", help="policy.pt (TorchScript), policy.onnx and policy.json (the contract) "
                        "of a checkpoint, for deployment")
     x.add_argument("--out", required=True, help="folder to write into (created)")
+    f = sub.add_parser("fig6", help="the paper's Fig. 6 from runs' metrics.csv: r_stand, its two-wheel "
+                       "yaw tracking and the longest stand over iterations, a line per preset (mean, band "
+                       "over seeds); prints when each run's r_stand reaches 90 %% of its final value")
+    f.add_argument("runs", nargs="+", help="run folders, or run names under --runs-dir")
+    f.add_argument("--out", required=True, type=Path, help="the PNG to write")
+    f.add_argument("--runs-dir", default=str(ROOT / "runs"))
     for command in (e, r, p, x):
         command.add_argument("--run-name", default="paper")
         command.add_argument("--checkpoint", default=None, help="a checkpoint.pt or a shipped policy.pt "
@@ -721,6 +685,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run_command(args) -> str:
     """Does what args asks. -> what to print"""
+    if args.command == "fig6":
+        return figures.fig6([run if Path(run).is_dir() else Path(args.runs_dir) / run for run in args.runs], args.out)
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", args.run_name):
         raise EvalError(f"--run-name {args.run_name!r}: one folder name under {args.runs_dir} (letters, "
                         f"digits, '.', '_', '-'; not starting with '.' or '-')")
@@ -746,7 +712,7 @@ def main(argv=None) -> int:
     try:
         print(run_command(args))
         return 0
-    except (EvalError, CheckpointError) as err:
+    except (EvalError, CheckpointError, figures.FigureError) as err:
         print(f"evaluate: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

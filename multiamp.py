@@ -250,7 +250,7 @@ class RolloutStats:
     """Sums over one roll-out, turned into the per-iteration metrics listed in the README.
 
     Task reward terms are normalised by the number of robot-steps that RECEIVE them (the
-    paper's Fig. 5 normalisation), so a term of a task with few robots is not diluted.
+    paper's Fig. 6 normalisation), so a term of a task with few robots is not diluted.
     """
 
     def __init__(self, style_names):
@@ -283,8 +283,10 @@ class RolloutStats:
 
     def summary(self) -> dict:
         out = {k: self.sum[k] / self.count[k] for k in self.sum if self.count[k] > 0}
-        return {**out, "env/blowups": self.sum["env/blowups"],          # a count, not a mean
-                **{k: float(np.mean(v)) for k, v in self.episode.items() if v}}
+        out.update({k: float(np.mean(v)) for k, v in self.episode.items() if v})
+        if stood := self.episode.get("episode/stand_duration_s"):        # Fig. 6: the longest stand
+            out["episode/stand_duration_max_s"] = float(max(stood))
+        return {**out, "env/blowups": self.sum["env/blowups"]}          # a count, not a mean
 
 
 def catch_stop_signals():

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import evaluate
+import figures
 import style_fidelity
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -437,14 +438,14 @@ def test_curves_of_a_data_free_run_draw_without_a_warning(tmp_path):
     # no disc/* column (a data-free run); rew/duck logged from iteration 21 on (empty before)
     run = fake_run(tmp_path / "free", {"train/reward": lambda i: "0.05", "episode/length_s": lambda i: "10",
                                        "rew/duck": lambda i: "0.8" if i > 20 else ""})
-    pts = evaluate.curve_points(evaluate.read_metrics(run), "rew/duck")
+    pts = figures.curve_points(figures.read_metrics(run), "rew/duck")
     assert pts.shape == (20, 2) and pts[0].tolist() == [21.0, 0.8]          # iterations 21..40
     with warnings.catch_warnings():
         warnings.simplefilter("error")                 # matplotlib's "No artists with labels" would raise here
-        out = evaluate.plot_curves(run)
+        out = figures.plot_curves(run)
     assert out == run / "curves.png" and out.stat().st_size > 0
-    with pytest.raises(evaluate.EvalError, match=r"^\S*nowhere/metrics.csv not found$"):
-        evaluate.read_metrics(tmp_path / "nowhere")
+    with pytest.raises(figures.FigureError, match=r"^\S*nowhere/metrics.csv not found$"):
+        figures.read_metrics(tmp_path / "nowhere")
 
 
 def test_disc_accuracy_is_the_mean_of_the_last_500_iterations_up_to_the_checkpoint(tmp_path):
@@ -458,3 +459,40 @@ def test_disc_accuracy_is_the_mean_of_the_last_500_iterations_up_to_the_checkpoi
     kept = tmp_path / "kept" / "300" / "checkpoint.pt"
     assert evaluate.disc_accuracy(kept, 300)["walk"] == pytest.approx(2 / 3)
     assert evaluate.disc_accuracy(tmp_path / "elsewhere" / "policy.pt", 300) == {}
+
+
+def test_reach_iteration_by_hand():
+    # r = min(it / 200, 1) over 400 iterations: final (last 100) 1.0; the 10-iteration trailing
+    # mean at it >= 10 is (it - 4.5) / 200, >= 0.9 from it = 184.5 on: 185
+    it = np.arange(1, 401, dtype=float)
+    assert figures.reach_iteration(np.stack([it, np.minimum(it / 200, 1)], 1)) == 185
+    # one lucky early iteration at 5.0: its 10-iteration mean (5 + 0.675) / 10 = 0.57, not reached there
+    curve = np.stack([it, np.minimum(it / 200, 1)], 1)
+    curve[19, 1] = 5.0                                   # iteration 20
+    assert figures.reach_iteration(curve) == 185
+    with pytest.raises(figures.FigureError, match="needs 100"):
+        figures.reach_iteration(curve[:50])
+
+
+def test_fig6_draws_a_line_per_preset_and_prints_each_runs_reach(tmp_path):
+    stand = {k: (lambda i: "0.02") for k in figures.STAND_TERMS}          # the 7 stand-up terms at 0.02
+    stand["rew/alpha"] = lambda i: str(min(i / 20, 1.0))                  # rises until 20, then flat
+    cols = {**stand, "rew/track_ang": lambda i: "0.5", "episode/stand_duration_max_s": lambda i: "4.0"}
+    runs = []
+    for name, preset, seed in (("a1", "standup_only", 1), ("a2", "standup_only", 2), ("p1", "paper", 1)):
+        run = tmp_path / name
+        run.mkdir()
+        its = range(1, 201)
+        keys = list(cols)
+        (run / "metrics.csv").write_text("\n".join([",".join(["iteration", *keys])] + [
+            ",".join([str(i)] + [cols[k](i) for k in keys]) for i in its]) + "\n")
+        (run / "config.json").write_text(json.dumps({"preset": preset, "seed": seed}))
+        runs.append(run)
+    text = figures.fig6(runs, tmp_path / "fig6.png")
+    # r_stand = 6 x 0.02 + min(i / 20, 1): final 1.12; 90 % = 1.008, so alpha's trailing mean
+    # (i - 4.5) / 20 >= 0.888 from i = 22.3 on: 23
+    assert [line.split()[-1] for line in text.splitlines()[1:4]] == ["23"] * 3
+    assert (tmp_path / "fig6.png").stat().st_size > 0
+    (runs[0] / "config.json").unlink()
+    with pytest.raises(figures.FigureError, match="a1/config.json not found"):
+        figures.fig6(runs, tmp_path / "fig6.png")
