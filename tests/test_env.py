@@ -802,6 +802,31 @@ def test_opposite_wheel_speeds_bend_the_held_legs_instead_of_turning_the_robot()
     env.close()
 
 
+def test_leg_speed_cap_holds_the_legs_at_it_and_the_wheels_too():
+    top, wheels = {}, {}
+    for cap in (0.0, 7.5):
+        env = make(n=1, weights=(1, 0, 0), leg_speed_cap=cap, reset_joint_noise=0.0,
+                   joint_vel_termination=False)
+        env.reset()
+        speeds = []
+        for k in range(15):                          # every leg joint at full action, flipping each 0.1 s
+            a = zeros(env)
+            a[0, env_aow.LEG_JOINTS] = 10.0 if (k // 5) % 2 == 0 else -10.0
+            a[0, env_aow.WHEEL_JOINTS] = 1.0             # wheel targets 10 rad/s
+            env.step(a)
+            speeds.append(np.abs(env.worlds[0].qd[0, env_aow.LEG_JOINTS]).max())
+        top[cap] = max(speeds)
+        wheels[cap] = np.abs(env.worlds[0].qd[0, env_aow.WHEEL_JOINTS]).max()
+        env.close()
+    assert top[0.0] > 20.0, top                      # uncapped the thrashing legs pass 20 rad/s
+    assert 7.0 < top[7.5] <= 7.5 + 1e-9, top         # capped they reach 7.5 and no more
+    # Bullet's limit is one per body: the wheels, free to reach their 10 rad/s target without
+    # it, stop at 7.5 with it (what the teachers of data/policies ran with, README D22)
+    assert wheels[0.0] > 9.0 and wheels[7.5] <= 7.5 + 1e-9, wheels
+    with pytest.raises(ValueError, match="leg_speed_cap"):
+        make(n=1, weights=(1, 0, 0), leg_speed_cap=-1.0)
+
+
 def test_the_teachers_drive_bounds_the_legs_and_leaves_the_wheels_free():
     top, wheels = {}, {}
     for drive in (False, True):            # the teachers' robot: the drive with its torque-speed curve
@@ -823,11 +848,6 @@ def test_the_teachers_drive_bounds_the_legs_and_leaves_the_wheels_free():
     # its swing carry a joint past the curve's end)
     assert top[False] > 50.0 and 6.0 < top[True] < 20.0, top
     assert wheels[False] > 9.0 and wheels[True] > 9.0, wheels   # the wheels reach their 10 rad/s
-    # Bullet's per-body speed cap, which held the wheels too, is gone: a run that set it is refused
-    with pytest.raises(ValueError, match="leg_speed_cap is no longer supported"):
-        env_aow.upgrade_settings({"control": {"leg_speed_cap": 7.5}})
-    assert env_aow.upgrade_settings({"control": {"leg_speed_cap": 0.0, "kp": 80.0}})[0] == {"control": {"kp": 80.0}}
-    assert env_aow.upgrade_settings({"leg_speed_cap": 0.0, "kp": 80.0})[0] == {"rewards": {}, "control": {"kp": 80.0}}
 
 
 def test_pushes_and_randomisation_switches():
