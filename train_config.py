@@ -165,7 +165,7 @@ PRESETS = {
                              "standup_rsi": (0.0, "no stand-up robots"),
                              **TEACHER_DRIVE,
                              "ppo.entropy_coef": (0.0, "D18: without it the mean action learns to turn"),
-                             "iterations": (1500, "D21: its mean action follows 19 of 30 commands by then")}},
+                             "iterations": (800, "D21: its mean action is recorded at 11 of 30 commands then")}},
     "standup_teacher": {"base": "all", "about": "the stand-up task alone, data-free: records data/standup.json",
                         "set": {"task_weights": ((0.0, 0.0, 1.0), "the stand-up only"),
                                 "clips": ({}, "data-free: the task reward alone (Sec. III-B)"),

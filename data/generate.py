@@ -320,6 +320,9 @@ def render_strip(clip: md.Clip, path: Path, table: bool, n: int = 5, width: int 
 
 
 def make_strips():
+    for stale in STRIPS.glob("*.png"):           # a clip no longer recorded takes its strip along
+        if not (DATA / f"{stale.stem}.json").is_file():
+            stale.unlink()
     for path in sorted(DATA.glob("*.json")):
         out = render_strip(md.load_clip(path), STRIPS / (path.stem + ".png"), table=path.stem == "duck")
         print(f"strip {out.relative_to(ROOT)}: {out.stat().st_size // 1024} KB")
