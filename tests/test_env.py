@@ -171,7 +171,8 @@ def term_values(**inputs):
     from types import SimpleNamespace
     x = SimpleNamespace(**{"tau": np.zeros((1, 16)), "q": Q0[None].copy(), "qd": np.zeros((1, 16)),
                            "qd_prev": np.zeros((1, 16)), "dt": 0.02, "cmd": np.zeros((1, 3)),
-                           "lin_b": np.zeros((1, 3)), "ang_b": np.zeros((1, 3)), "alpha": np.array([0.0]),
+                           "lin_b": np.zeros((1, 3)), "ang_b": np.zeros((1, 3)), "ang_w": np.zeros((1, 3)),
+                           "alpha": np.array([0.0]),
                            "height": np.array([0.5]), "front": np.array([0.0]), "standing": np.array([0.0]),
                            "table_c": np.array([False]), "goal_dx": np.array([0.0]), "sit_joints": slice(None),
                            **inputs})
@@ -203,6 +204,7 @@ def test_reward_terms_against_the_tables():
     assert st["wheels"][0] == 0.0                                   # (4 + 1) * (1 - f) = 0
     assert st["shoulder"][0] == pytest.approx(0.09)                 # 0.3^2
     assert st["stand_pose"][0] == pytest.approx(1.0)                # hind legs at q0
+    assert term_values(ang_w=np.array([[0.3, 0.2, 1.5]]))["yaw_rate"][0] == pytest.approx(2.25)   # 1.5^2
     assert st["track_lin"][0] == 0.0 and st["track_ang"][0] == 0.0  # gated by s = 0
     st = term_values(standing=np.array([1.0]), q=q, qd=qd, cmd=np.array([[0.5, 0, 0.2]]),
                      lin_b=np.array([[0, 0, -0.25]]), ang_b=np.array([[0.1, 0, 0]]))

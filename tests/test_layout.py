@@ -3,7 +3,8 @@
 A concept file may import only what its docstring allows: ppo.py and discriminator.py torch
 + the standard library, motion_data.py numpy (+ torch), env_aow.py adds pybullet and
 motion_data (for the one phi definition), style_fidelity.py numpy, torch and motion_data (the
-clips it scores against), evaluate.py needs env_aow, ppo, motion_data and style_fidelity (not multiamp),
+clips it scores against), evaluate.py needs env_aow, ppo, motion_data, style_fidelity and figures (not
+multiamp), figures.py numpy, matplotlib and aow_config (Table II's terms),
 multiamp.py wires them all.
 """
 import ast
@@ -23,7 +24,8 @@ THIRD_PARTY = {
     "run_files.py": {"numpy", "torch", "ppo", "train_config"},
     "workers.py": {"numpy"},
     "evaluate.py": {"numpy", "torch", "pybullet", "matplotlib", "PIL", "onnx", "env_aow", "ppo", "motion_data",
-                    "style_fidelity"},
+                    "style_fidelity", "figures"},
+    "figures.py": {"numpy", "matplotlib", "aow_config"},
     "style_fidelity.py": {"numpy", "torch", "motion_data"},
     "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "aow_config", "train_config", "run_files", "ppo", "discriminator", "motion_data",
                     "evaluate"},

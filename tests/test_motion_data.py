@@ -164,15 +164,20 @@ def test_nothing_is_repaired(tmp_path):
     assert md.load_clip(path).weight == 1.0
 
 
+def robot_clip(path):
+    """A clip our robot can make (`check` applies check_physics too): the committed duck."""
+    return md.save_clip(md.load_clip(ROOT / "data" / "duck.json"), path)
+
+
 def test_check_command_exit_status(tmp_path):
-    good = md.save_clip(analytic_clip(h=0.1), tmp_path / "good.json")
+    good = robot_clip(tmp_path / "good.json")
     data = good_json()
     data["LoopMode"] = "Bounce"
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(data))
     script = str(ROOT / "motion_data.py")
     ok = subprocess.run([sys.executable, script, "check", str(good)], capture_output=True, text=True)
-    assert ok.returncode == 0 and ok.stdout.startswith(f"OK   {good}: 11 frames, 1.000 s"), ok.stdout
+    assert ok.returncode == 0 and ok.stdout.startswith(f"OK   {good}: 371 frames, 7.400 s"), ok.stdout
     both = subprocess.run([sys.executable, script, "check", str(good), str(bad)],
                           capture_output=True, text=True)
     lines = both.stdout.splitlines()
@@ -370,7 +375,7 @@ def test_check_a_folder_or_a_missing_file(tmp_path):
     one_line(run_cli("check", tmp_path), 2, f"BAD  {tmp_path}: file: cannot be read (Is a directory)")
     one_line(run_cli("check", missing), 2, f"BAD  {missing}: file: cannot be read (No such file")
     # several files: one line each, and the unreadable one decides the status
-    good = md.save_clip(analytic_clip(h=0.1), tmp_path / "good.json")
+    good = robot_clip(tmp_path / "good.json")
     bad = tmp_path / "weight_0.json"
     bad.write_text(json.dumps({**good_json(), "MotionWeight": 0}))
     res = run_cli("check", good, bad, missing)
