@@ -236,7 +236,7 @@ def disc_accuracy(checkpoint: Path, iteration: int, last: int = 500) -> dict:
                 if d is not None and (d / "metrics.csv").is_file()), None)
     if run is None:
         return {}
-    rows = [r for r in figures.read_metrics(run) if iteration - last < int(r["iteration"]) <= iteration]
+    rows = [r for r in figures.read_metrics(run) if iteration - last < float(r["iteration"]) <= iteration]
     keys = [k for k in (rows[0] if rows else {}) if k.startswith("disc/") and k.endswith("/accuracy")]
     return {k.split("/")[1]: mean_or_nan(np.array([float(r[k]) for r in rows if r[k]])) for k in keys}
 
