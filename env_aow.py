@@ -606,7 +606,8 @@ class World(Scene, RoughTerrain, Pushes, DriveModel):
         cmd = self.cmd_base.copy()
         cmd[(self.tasks == TASK_STANDUP) & (ep_step >= self.sit_step)] = 0.0   # navigation ends on "sit"
         cmd[(self.tasks == TASK_DUCK) & (self.pos[:, 0] < self.goal_x), 0] = self.cfg.tasks.duck_cmd_vx
-        cmd[ep_step < self.prefix] = self.prefix_cmd[ep_step < self.prefix]
+        walking = ep_step < self.prefix
+        cmd[walking] = self.prefix_cmd[walking]
         return cmd
 
     def _sample_commands(self, idx):

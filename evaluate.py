@@ -232,8 +232,7 @@ def disc_accuracy(checkpoint: Path, iteration: int, last: int = 500) -> dict:
     """Each D^i's accuracy (policy vs data, metrics.csv's disc/<style>/accuracy) averaged over
     the last `last` iterations up to the checkpoint's, from the run's metrics.csv beside it (or
     two folders up, for kept/<it>/checkpoint.pt); {} for a policy without one."""
-    run = next((d for d in (checkpoint.parent, checkpoint.parents[2] if len(checkpoint.parents) > 2 else None)
-                if d is not None and (d / "metrics.csv").is_file()), None)
+    run = next((d for d in list(checkpoint.parents)[0:3:2] if (d / "metrics.csv").is_file()), None)
     if run is None:
         return {}
     rows = [r for r in figures.read_metrics(run) if iteration - last < float(r["iteration"]) <= iteration]

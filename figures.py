@@ -47,13 +47,8 @@ def read_metrics(run_dir: Path) -> list:
         return list(csv.DictReader(f))
 
 
-def curve_points(rows: list, key: str) -> np.ndarray:
-    """(iteration, value) of every metrics.csv row that logged key. -> (n, 2)"""
-    return np.array([(float(r["iteration"]), float(r[key])) for r in rows if r.get(key)]).reshape(-1, 2)
-
-
-def summed_curve(rows: list, keys) -> np.ndarray:
-    """(iteration, sum of keys) of the rows that logged every key. -> (n, 2)"""
+def curve_points(rows: list, *keys: str) -> np.ndarray:
+    """(iteration, sum of keys) of every metrics.csv row that logged each key. -> (n, 2)"""
     return np.array([(float(r["iteration"]), sum(float(r[k]) for k in keys)) for r in rows
                      if all(r.get(k) for k in keys)]).reshape(-1, 2)
 
@@ -88,8 +83,8 @@ def reach_iteration(curve: np.ndarray, share: float = 0.9, last: int = 100, smoo
     if len(curve) < last:
         raise FigureError(f"a curve of {len(curve)} iterations: reach_iteration needs {last} at least")
     final = curve[-last:, 1].mean()
-    trailing = np.convolve(curve[:, 1], np.ones(smooth) / smooth)[:len(curve)]
-    trailing[:smooth - 1] = np.cumsum(curve[:smooth - 1, 1]) / np.arange(1, smooth)  # the first few: what there is
+    n = len(curve)                     # the first smooth - 1 iterations: the mean of what there is
+    trailing = np.convolve(curve[:, 1], np.ones(smooth))[:n] / np.minimum(np.arange(1, n + 1), smooth)
     return int(curve[np.argmax(trailing >= share * final), 0])
 
 
@@ -111,7 +106,7 @@ def fig6(run_dirs: list, out: Path) -> str:
     for run in map(Path, run_dirs):
         preset, seed = run_label(run)
         rows = read_metrics(run)
-        curves = {name: summed_curve(rows, keys) for name, keys in FIG6.items()}
+        curves = {name: curve_points(rows, *keys) for name, keys in FIG6.items()}
         if not len(curves["r_stand"]):
             raise FigureError(f"{run}: no stand-up reward logged (a run without the stand-up task?)")
         groups.setdefault(preset, []).append(curves)

@@ -667,7 +667,12 @@ def heading_and_yaw_rate(frames: np.ndarray):
     wheels leaves as it is, and the yaw rate about the world's vertical. (F, 57) -> (F,), (F,)"""
     rot = _rotations(frames[:, QUAT])
     ang_w = np.einsum("fij,fj->fi", rot, frames[:, FRAME_SLICES["ang_vel_b"]])
-    return np.unwrap(np.arctan2(-rot[:, 0, 1], rot[:, 1, 1])), ang_w[:, 2]
+    return _heading(rot), ang_w[:, 2]
+
+
+def _heading(rot: np.ndarray) -> np.ndarray:
+    """The unwrapped heading (rad) of the base's lateral axis of rotations (F, 3, 3). -> (F,)"""
+    return np.unwrap(np.arctan2(-rot[:, 0, 1], rot[:, 1, 1]))
 
 
 def _first(f: str, bad: np.ndarray, check: str, problem) -> None:
@@ -725,7 +730,7 @@ def _check_rates(f, fr, rot, ang_w, h, lim):
     _first(f, tilt > lim.max_tilt_rate, "tilt rate", lambda k, i: f"{tilt[k]:.2f} rad/s about a "
            f"horizontal axis, above {lim.max_tilt_rate:g}")
     # the heading's change per frame over h: the yaw rate the quaternions imply
-    psi = heading_and_yaw_rate(fr)[0]
+    psi = _heading(rot)
     turn = np.abs(np.diff(psi)) / h
     _first(f, turn > lim.max_yaw_rate, "heading", lambda k, i: f"turns {np.degrees(psi[k + 1] - psi[k]):+.1f} "
            f"degrees in {h:g} s to the next frame, faster than {lim.max_yaw_rate:g} rad/s")

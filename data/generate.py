@@ -164,8 +164,9 @@ def record_walk_teacher(act, config, s: GenSettings = S):
         if abs(got[0] - vx) > s.walk_tol_vx or abs(got[1] - yaw) > s.walk_tol_yaw:
             left_out.append(((vx, yaw), f"drove vx {got[0]:+.2f} m/s, yaw {got[1]:+.2f} rad/s"))
             continue
+        clip = md.Clip(walk_name(vx, yaw), frames, s.dt, "Clamp")
         try:
-            md.check_physics(md.Clip(walk_name(vx, yaw), frames, s.dt, "Clamp"))
+            md.check_physics(clip)
         except md.MotionFileError as err:       # motion the robot cannot make: not data
             left_out.append(((vx, yaw), str(err)))
             continue
@@ -174,7 +175,7 @@ def record_walk_teacher(act, config, s: GenSettings = S):
             left_out.append(((vx, yaw), f"{down.min()} wheels on the ground at {np.argmin(down) * s.dt:.2f} s "
                                         f"of the recording (fewer than {s.walk_support})"))
             continue
-        kept.append((md.Clip(walk_name(vx, yaw), frames, s.dt, "Clamp"), (vx, yaw)))
+        kept.append((clip, (vx, yaw)))
     return kept, left_out
 
 

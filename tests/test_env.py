@@ -804,22 +804,27 @@ def test_opposite_wheel_speeds_bend_the_held_legs_instead_of_turning_the_robot()
     env.close()
 
 
+def thrash(**settings) -> tuple:
+    """One robot, every leg joint at full action flipping each 0.1 s, wheel targets 10 rad/s,
+    for 0.3 s. -> (fastest leg joint over the steps, fastest wheel at the end) rad/s"""
+    env = make(n=1, weights=(1, 0, 0), reset_joint_noise=0.0, joint_vel_termination=False, **settings)
+    env.reset()
+    speeds = []
+    for k in range(15):
+        a = zeros(env)
+        a[0, env_aow.LEG_JOINTS] = 10.0 if (k // 5) % 2 == 0 else -10.0
+        a[0, env_aow.WHEEL_JOINTS] = 1.0
+        env.step(a)
+        speeds.append(np.abs(env.worlds[0].qd[0, env_aow.LEG_JOINTS]).max())
+    wheel = np.abs(env.worlds[0].qd[0, env_aow.WHEEL_JOINTS]).max()
+    env.close()
+    return max(speeds), wheel
+
+
 def test_leg_speed_cap_holds_the_legs_at_it_and_the_wheels_too():
     top, wheels = {}, {}
     for cap in (0.0, 7.5):
-        env = make(n=1, weights=(1, 0, 0), leg_speed_cap=cap, reset_joint_noise=0.0,
-                   joint_vel_termination=False)
-        env.reset()
-        speeds = []
-        for k in range(15):                          # every leg joint at full action, flipping each 0.1 s
-            a = zeros(env)
-            a[0, env_aow.LEG_JOINTS] = 10.0 if (k // 5) % 2 == 0 else -10.0
-            a[0, env_aow.WHEEL_JOINTS] = 1.0             # wheel targets 10 rad/s
-            env.step(a)
-            speeds.append(np.abs(env.worlds[0].qd[0, env_aow.LEG_JOINTS]).max())
-        top[cap] = max(speeds)
-        wheels[cap] = np.abs(env.worlds[0].qd[0, env_aow.WHEEL_JOINTS]).max()
-        env.close()
+        top[cap], wheels[cap] = thrash(leg_speed_cap=cap)
     assert top[0.0] > 20.0, top                      # uncapped the thrashing legs pass 20 rad/s
     assert 7.0 < top[7.5] <= 7.5 + 1e-9, top         # capped they reach 7.5 and no more
     # Bullet's limit is one per body: the wheels, free to reach their 10 rad/s target without
@@ -832,19 +837,7 @@ def test_leg_speed_cap_holds_the_legs_at_it_and_the_wheels_too():
 def test_the_teachers_drive_bounds_the_legs_and_leaves_the_wheels_free():
     top, wheels = {}, {}
     for drive in (False, True):            # the teachers' robot: the drive with its torque-speed curve
-        env = make(n=1, weights=(1, 0, 0), actuator_model=drive, actuator_saturation_nm=120.0 * drive,
-                   reset_joint_noise=0.0, joint_vel_termination=False)
-        env.reset()
-        speeds = []
-        for k in range(15):                          # every leg joint at full action, flipping each 0.1 s
-            a = zeros(env)
-            a[0, env_aow.LEG_JOINTS] = 10.0 if (k // 5) % 2 == 0 else -10.0
-            a[0, env_aow.WHEEL_JOINTS] = 1.0             # wheel targets 10 rad/s
-            env.step(a)
-            speeds.append(np.abs(env.worlds[0].qd[0, env_aow.LEG_JOINTS]).max())
-        top[drive] = max(speeds)
-        wheels[drive] = np.abs(env.worlds[0].qd[0, env_aow.WHEEL_JOINTS]).max()
-        env.close()
+        top[drive], wheels[drive] = thrash(actuator_model=drive, actuator_saturation_nm=120.0 * drive)
     # ideal drives: the thrashing legs pass 50 rad/s (measured 86); the curve, with no torque
     # left at 7.5 rad/s, holds them under 20 (measured 16.4: the other joints of the leg and
     # its swing carry a joint past the curve's end)
