@@ -29,6 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import motion_data as md  # noqa: E402  (the project root is on the path only from here on)
+import clip_physics  # noqa: E402
 import env_aow  # noqa: E402
 from env_aow import Q0, WHEEL_RADIUS  # noqa: E402  (q0, r: the env's own)
 
@@ -383,7 +384,7 @@ def record_duck(s: DuckSettings = S):
 
 def make_duck(s: DuckSettings = S):
     clip, info = record_duck(s)
-    path = md.save_clip(md.check_physics(clip), DATA / "duck.json")   # motion the robot can make
+    path = md.save_clip(clip_physics.check_physics(clip), DATA / "duck.json")   # motion the robot can make
     top = info["table"][2] - TRUNK_HALF[2]
     print(f"duck: cost {info['cost0']:.1f} -> {info['cost']:.3f} "
           + ", ".join(f"{k} {v:.3g}" for k, v in info["terms"].items()))

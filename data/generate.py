@@ -42,6 +42,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import motion_data as md  # noqa: E402  (the project root is on the path only from here on)
+import clip_physics  # noqa: E402
 import env_aow  # noqa: E402
 from env_aow import WHEEL_RADIUS, duck_table, rot_matrix  # noqa: E402  (r: the env's own)
 from ppo import CheckpointError, load_policy  # noqa: E402  (the teachers' policies)
@@ -166,7 +167,7 @@ def record_walk_teacher(act, config, s: GenSettings = S):
             continue
         clip = md.Clip(walk_name(vx, yaw), frames, s.dt, "Clamp")
         try:
-            md.check_physics(clip)
+            clip_physics.check_physics(clip)
         except md.MotionFileError as err:       # motion the robot cannot make: not data
             left_out.append(((vx, yaw), str(err)))
             continue
@@ -233,7 +234,7 @@ def record_standup(act, config, s: GenSettings = S) -> md.Clip:
     clip = md.Clip("standup.json", frames[:end + 1], s.dt, "Clamp")
     check_heading(clip, s)
     try:
-        return md.check_physics(clip)
+        return clip_physics.check_physics(clip)
     except md.MotionFileError as err:
         raise RecordError(f"stand-up teacher: {err}") from None
 
@@ -242,7 +243,7 @@ def check_heading(clip: md.Clip, s: GenSettings = S):
     """RecordError if the stand-up turns by more than s.standup_max_turn_deg from its first
     frame or yaws faster than s.standup_max_yaw_rate (the heading of the base's lateral axis,
     which the pitch onto the hind wheels leaves as it is)."""
-    turn, yaw_rate = md.heading_and_yaw_rate(clip.frames)
+    turn, yaw_rate = clip_physics.heading_and_yaw_rate(clip.frames)
     turn = np.degrees(turn - turn[0])
     if abs(turn[k := int(np.argmax(np.abs(turn)))]) > s.standup_max_turn_deg:
         raise RecordError(f"stand-up teacher: {clip.name}, frame {k}: the heading turned {turn[k]:+.0f} "

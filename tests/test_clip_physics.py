@@ -1,11 +1,10 @@
-"""motion_data.check_physics and the stand-up recorder's heading check, on hand-made clips.
+"""clip_physics.check_physics and the stand-up recorder's heading check, on hand-made clips.
 
 The good clip: the robot rolls straight ahead at 0.5 m/s, base 0.5 m up, level, legs still,
 every wheel on the ground and spinning at v / r = 0.5 / 0.1 = 5 rad/s, so that the point under
 each wheel stands still. Each test breaks one thing and expects the check that names it, at
 the frame where it starts.
 """
-import math
 import sys
 from pathlib import Path
 
@@ -17,6 +16,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "data"))
 import generate as gen  # noqa: E402
 import motion_data as md  # noqa: E402
+import clip_physics  # noqa: E402
 
 S = md.FRAME_SLICES
 QD = S["joint_vel"].start                     # column of joint 0's velocity
@@ -38,14 +38,14 @@ def rolling_clip(frames: int = F) -> md.Clip:
 
 def refused(clip, check: str, frame: int) -> str:
     with pytest.raises(md.MotionFileError) as e:
-        md.check_physics(clip)
+        clip_physics.check_physics(clip)
     assert (e.value.field, e.value.frame) == (check, frame), str(e.value)
     assert str(e.value).startswith(f"hand.json: {check}, frame {frame}: ")
     return str(e.value)
 
 
 def test_the_rolling_clip_passes():
-    assert md.check_physics(rolling_clip()).name == "hand.json"
+    assert clip_physics.check_physics(rolling_clip()).name == "hand.json"
 
 
 def knee(c: md.Clip, frames: slice, speed) -> md.Clip:
@@ -59,14 +59,14 @@ def knee(c: md.Clip, frames: slice, speed) -> md.Clip:
 def test_a_leg_joint_held_at_one_speed_is_a_clamp_and_a_varying_one_is_not():
     c = knee(rolling_clip(), slice(5, 15), 3.0)                 # frames 5 .. 14: 10 frames
     assert "RF_KFE held at 3.0000 rad/s for 10 frames" in refused(c, "pinned joint", 5)
-    md.check_physics(knee(c, slice(5, 15), 3.0 + 0.002 * np.arange(10)))   # 2e-3 > 1e-3 apart: a motor
-    md.check_physics(knee(rolling_clip(), slice(5, 14), 3.0))   # 9 frames: short of 10
+    clip_physics.check_physics(knee(c, slice(5, 15), 3.0 + 0.002 * np.arange(10)))   # 2e-3 > 1e-3 apart: a motor
+    clip_physics.check_physics(knee(rolling_clip(), slice(5, 14), 3.0))   # 9 frames: short of 10
     c = knee(rolling_clip(), slice(5, 15), 3.0 + 0.002 * np.arange(10))
     c.frames[5:15, QD + 7] = V / 0.1          # the knee turns the wheel with it: 0.5 - 0.1 x 8
     assert "RF wheel slides -0.30 m/s" in refused(c, "rolling", 5)   # = -0.3 m/s, it slides
     c = rolling_clip()
     c.frames[:, QD + 3] = V / 0.1             # a wheel at its motor's target all along: fine
-    md.check_physics(c)
+    clip_physics.check_physics(c)
 
 
 def test_a_wheel_that_does_not_roll_at_its_contact_speed_slips():
@@ -76,13 +76,13 @@ def test_a_wheel_that_does_not_roll_at_its_contact_speed_slips():
     c.frames[8:, QD + 11] = 2.5
     assert "LH wheel slides +0.25 m/s along its rolling direction at 0.50 m/s" in refused(c, "rolling", 8)
     c.frames[8:, QD + 11] = 4.0               # 0.5 - 0.4 = 0.1 m/s: within the 0.15
-    md.check_physics(c)
+    clip_physics.check_physics(c)
     c.frames[8:17, QD + 11] = 2.5             # 9 frames in a row: a contact catching, allowed
-    md.check_physics(c)
+    clip_physics.check_physics(c)
     c = rolling_clip()
     c.frames[:, QD + 11] = 0.0                # a wheel off the ground may spin as it likes:
     c.frames[:, S["wheel_pos_b"].start + 3 * 2 + 2] = -0.38    # 0.12 m up, beyond 0.1 + 0.01
-    md.check_physics(c)
+    clip_physics.check_physics(c)
 
 
 def test_a_spin_fails_by_its_rate_and_by_the_heading_its_quaternions_turn():

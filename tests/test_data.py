@@ -22,6 +22,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import motion_data as md  # noqa: E402
+import clip_physics  # noqa: E402
 
 DATA, URDF = ROOT / "data", ROOT / "robot" / "aow.urdf"
 WALKS = sorted(DATA.glob("walk_*.json"))
@@ -142,7 +143,7 @@ SPINNING = ("standup", "sitdown")
 def test_the_stand_up_of_before_fails_by_its_spin():
     for name in SPINNING:
         with pytest.raises(md.MotionFileError, match="yaw rate"):
-            md.check_physics(md.load_clip(DATA / f"{name}.json"))
+            clip_physics.check_physics(md.load_clip(DATA / f"{name}.json"))
 
 
 def test_the_files_the_trainer_looks_for_exist():
@@ -162,7 +163,7 @@ def test_clip_loads_validates_and_stays_inside_the_joint_limits(path):
     assert (q >= lim[:, 0] - 0.03).all() and (q <= lim[:, 1] + 0.03).all(), "a joint outside its URDF limits"
     assert md.phi_of_clip(c).shape == (c.num_frames, md.PHI_DIM)
     if path.stem not in SPINNING:
-        md.check_physics(c)                   # no clamp, wheels that roll, no spin
+        clip_physics.check_physics(c)                   # no clamp, wheels that roll, no spin
 
 
 @pytest.mark.parametrize("path", WALKS + [DATA / "duck.json"], ids=lambda p: p.stem)

@@ -1,7 +1,7 @@
 """The design card's promises about the layout: flat concept files, each copyable alone.
 
 A concept file may import only what its docstring allows: ppo.py and discriminator.py torch
-+ the standard library, motion_data.py numpy (+ torch), env_aow.py adds pybullet and
++ the standard library, motion_data.py numpy (+ torch; its `check` clip_physics), clip_physics.py numpy and motion_data, env_aow.py adds pybullet and
 motion_data (for the one phi definition), style_fidelity.py numpy, torch and motion_data (the
 clips it scores against), evaluate.py needs env_aow, ppo, motion_data, style_fidelity and figures (not
 multiamp), figures.py numpy, matplotlib and aow_config (Table II's terms),
@@ -17,7 +17,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 THIRD_PARTY = {
     "ppo.py": {"torch"},
     "discriminator.py": {"torch"},
-    "motion_data.py": {"numpy", "torch"},
+    "motion_data.py": {"numpy", "torch", "clip_physics"},
+    "clip_physics.py": {"numpy", "motion_data"},
     "env_aow.py": {"numpy", "torch", "pybullet", "pybullet_data", "motion_data", "workers", "aow_config"},
     "aow_config.py": {"numpy", "motion_data"},
     "train_config.py": {"torch", "ppo", "discriminator", "motion_data", "aow_config"},

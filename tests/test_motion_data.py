@@ -165,7 +165,7 @@ def test_nothing_is_repaired(tmp_path):
 
 
 def robot_clip(path):
-    """A clip our robot can make (`check` applies check_physics too): the committed duck."""
+    """A clip our robot can make (`check` applies clip_physics.check_physics too): the committed duck."""
     return md.save_clip(md.load_clip(ROOT / "data" / "duck.json"), path)
 
 
@@ -183,6 +183,11 @@ def test_check_command_exit_status(tmp_path):
     lines = both.stdout.splitlines()
     assert both.returncode == 1 and len(lines) == 2
     assert lines[1].startswith(f"BAD  {bad}: LoopMode") and "'Bounce'" in lines[1]
+    spin = md.load_clip(good)                         # well formed, but spinning at 5 rad/s (> 2)
+    spin.frames[:, md.FRAME_SLICES["ang_vel_b"].stop - 1] = 5.0       # level base: base z = world z
+    md.save_clip(spin, tmp_path / "spin.json")
+    out = subprocess.run([sys.executable, script, "check", str(tmp_path / "spin.json")], capture_output=True, text=True)
+    assert out.returncode == 1 and out.stdout.startswith(f"BAD  {tmp_path / 'spin.json'}: yaw rate, frame 0"), out
 
 
 def test_reverse_command_writes_a_valid_clamp_file(tmp_path):
