@@ -169,19 +169,17 @@ PRESETS = {
                              **TEACHER_DRIVE,
                              "ppo.entropy_coef": (0.0, "D18: without it the mean action learns to turn"),
                              "iterations": (800, "D21: its mean action is recorded at 11 of 30 commands then")}},
-    "standup_teacher": {"base": "all", "about": "the stand-up task alone, data-free: records data/standup.json",
+    "standup_teacher": {"base": "paper", "about": "`paper`'s robot and schedule, the stand-up alone, data-free: "
+                                             "records data/standup.json",
                         "set": {"task_weights": ((0.0, 0.0, 1.0), "the stand-up only"),
                                 "clips": ({}, "data-free: the task reward alone (Sec. III-B)"),
-                                "standup_rsi": (0.0, "no start from any clip"),
                                 "env.tasks.walk_prefix_s": ((0.0, 0.0), "no walking first"),
-                                **TEACHER_DRIVE,
-                                "env.tasks.hop_limit_m": (0.05, "D23: a roll onto the hind wheels, not a hop"),
                                 "env.rewards.yaw_rate": (-0.25, "D22: the rise holds its heading (the sit-down's data)"),
-                                "env.control.drive_share": (0.0, "D25: the stand-up found first, as `paper`'s"),
-                                "iterations": (800, "D21: 200 iterations on the drive alone after its ramp")},
-                        "schedule": {300: {"env.control.drive_share": (
-                            {"ramp": [0.0, 1.0], "until": 600},
-                            "D25: the drive in a share of new episodes rising to all, as `paper`'s")}}},
+                                "iterations": (900, "D21: 300 iterations on the drive in every episode")},
+                        "schedule": {
+                            300: {"env.control.drive_share": ({"ramp": [0.0, 1.0], "until": 600}, "as `paper`'s")},
+                            600: {"env.disturb.joint_vel_termination": (True, "as `paper`'s, the limit tightened by 900"),
+                                  "env.disturb.vel_limit_scale": ({"ramp": [2.5, 1.0], "until": 900}, "as `paper`'s, sooner")}}},
     # the other five configurations of Sec. III: `paper` with other task weights; styles of
     # absent tasks have no data
     "standup_only": {"base": "paper", "about": "Sec. III: the stand-up alone", "set": {
