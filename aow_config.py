@@ -89,10 +89,6 @@ class Control:
     actuator_saturation_nm: float = 0.0     # > 0: the torque-speed curve, torque_speed_clip (Isaac Lab's
     actuator_speed_rad_s: float = 7.5       # ANYdrive 3: 120 Nm, no torque left at 7.5 rad/s); 0: none
     drive_share: float = 1.0                # share of new episodes with the drive model (a schedule ramps it)
-    leg_speed_cap: float = 0.0              # > 0: Bullet's solver clamps joint speeds here (rad/s), the
-                                            # wheels' too (one limit per body); 0: its default, 100 rad/s.
-                                            # No preset sets it: only the shipped stand-up teacher of
-                                            # before ran with it (7.5), until one is trained without
 
 
 @dataclass
@@ -254,11 +250,29 @@ def by_name(cfg: EnvConfig) -> dict:
     return {name: getattr(getattr(cfg, group), name) for name, group in GROUP_OF.items()}
 
 
+# settings that are gone, with the value that meant "off": a config with that value loads, any
+# other is refused. leg_speed_cap was Bullet's per-body speed limit, which held the wheels at
+# the legs' 7.5 rad/s in the teachers' recordings (EXPERIMENTS.md#teachers-3)
+RETIRED = {"control.leg_speed_cap": 0.0}
+
+
+def drop_retired(env: dict) -> dict:
+    """env (grouped or flat) without its RETIRED settings; a ValueError if one is not off."""
+    env = copy.deepcopy(env)
+    for key, off in RETIRED.items():
+        group, name = key.split(".")
+        for where in (env, env.get(group) if isinstance(env.get(group), dict) else {}):
+            if name in where and where.pop(name) != off:
+                raise ValueError(f"env.{key} is no longer supported (only {off!r}); such a run cannot be loaded")
+    return env
+
+
 def upgrade_settings(env: dict) -> tuple:
     """config.json's env settings -> (group -> {name: value}, a schedule). A config saved before
     the grouping names settings flat: each goes to its group (env_aow.LEGACY), the old reward
     weights to rewards, and the curriculum settings become the schedule they amount to (the
     same values at every iteration). A ValueError names what cannot be mapped."""
+    env = drop_retired(env)
     if all(key in GROUPS and isinstance(value, dict) for key, value in env.items()):
         return env, {}
     env, schedule = dict(env), {}
@@ -343,7 +357,7 @@ RULES = {
     "control": {"kp": ">0", "kd": ">=0", "action_scale": ">0", "clip_actions": ">0", "leg_torque_limit": ">0",
                 "wheel_vel_scale": ">0", "wheel_torque_limit": ">0", "actuator_model": "bool",
                 "actuator_tau_s": ">=0", "actuator_latency_steps": "int>=0", "actuator_saturation_nm": ">=0",
-                "actuator_speed_rad_s": ">0", "drive_share": "[0,1]", "leg_speed_cap": ">=0"},
+                "actuator_speed_rad_s": ">0", "drive_share": "[0,1]"},
     "disturb": {"joint_vel_termination": "bool", "leg_vel_limit": ">0", "wheel_vel_limit": ">0",
                 "vel_limit_scale": ">0", "vel_limit_steps": "int>=1", "pushes": "bool", "push_interval_s": ">0",
                 "push_vel": ">=0", "timed_pushes": "bool", "timed_push_alpha_deg": ">0",

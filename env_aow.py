@@ -264,12 +264,6 @@ class Scene:
         for link in range(-1, 16):
             p.changeDynamics(body, link, linearDamping=0, angularDamping=0)   # Bullet default 0.04
             p.setCollisionFilterGroupMask(body, link, GROUP_ROBOTS, touches)
-        # a drive at its speed limit: no faster, whatever the torque. Set on the leg joints, but
-        # Bullet keeps ONE such limit per body (btMultiBody's max coordinate velocity): the
-        # wheels are held at it too
-        if self.cfg.control.leg_speed_cap > 0:
-            for joint in LEG_JOINTS.tolist():
-                p.changeDynamics(body, joint, maxJointVelocity=self.cfg.control.leg_speed_cap)
         # TORQUE_CONTROL needs Bullet's default velocity motors switched off first
         p.setJointMotorControlArray(body, ALL_JOINTS, pb.VELOCITY_CONTROL, forces=[0] * 16)
 

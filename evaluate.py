@@ -333,7 +333,7 @@ ROBUSTNESS = {                           # condition -> env overrides, one distu
 # config.json, or a shipped policy.json), so that policies trained on different robots meet
 # the same conditions
 ROBOT_KEYS = ("actuator_model", "actuator_tau_s", "actuator_latency_steps", "actuator_saturation_nm",
-              "actuator_speed_rad_s", "leg_speed_cap", "joint_vel_termination", "leg_vel_limit",
+              "actuator_speed_rad_s", "joint_vel_termination", "leg_vel_limit",
               "wheel_vel_limit", "vel_limit_steps")
 
 

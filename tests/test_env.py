@@ -821,19 +821,6 @@ def thrash(**settings) -> tuple:
     return max(speeds), wheel
 
 
-def test_leg_speed_cap_holds_the_legs_at_it_and_the_wheels_too():
-    top, wheels = {}, {}
-    for cap in (0.0, 7.5):
-        top[cap], wheels[cap] = thrash(leg_speed_cap=cap)
-    assert top[0.0] > 20.0, top                      # uncapped the thrashing legs pass 20 rad/s
-    assert 7.0 < top[7.5] <= 7.5 + 1e-9, top         # capped they reach 7.5 and no more
-    # Bullet's limit is one per body: the wheels, free to reach their 10 rad/s target without
-    # it, stop at 7.5 with it (what the teachers of data/policies ran with, README D22)
-    assert wheels[0.0] > 9.0 and wheels[7.5] <= 7.5 + 1e-9, wheels
-    with pytest.raises(ValueError, match="leg_speed_cap"):
-        make(n=1, weights=(1, 0, 0), leg_speed_cap=-1.0)
-
-
 def test_the_teachers_drive_bounds_the_legs_and_leaves_the_wheels_free():
     top, wheels = {}, {}
     for drive in (False, True):            # the teachers' robot: the drive with its torque-speed curve
@@ -843,6 +830,11 @@ def test_the_teachers_drive_bounds_the_legs_and_leaves_the_wheels_free():
     # its swing carry a joint past the curve's end)
     assert top[False] > 50.0 and 6.0 < top[True] < 20.0, top
     assert wheels[False] > 9.0 and wheels[True] > 9.0, wheels   # the wheels reach their 10 rad/s
+    # Bullet's per-body speed cap, which held the wheels too, is gone: a run that set it is refused
+    with pytest.raises(ValueError, match="leg_speed_cap is no longer supported"):
+        env_aow.upgrade_settings({"control": {"leg_speed_cap": 7.5}})
+    assert env_aow.upgrade_settings({"control": {"leg_speed_cap": 0.0, "kp": 80.0}})[0] == {"control": {"kp": 80.0}}
+    assert env_aow.upgrade_settings({"leg_speed_cap": 0.0, "kp": 80.0})[0] == {"rewards": {}, "control": {"kp": 80.0}}
 
 
 def test_pushes_and_randomisation_switches():
