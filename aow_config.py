@@ -322,7 +322,7 @@ def scheduled(schedule: dict, it: int) -> dict:
 
 # what a schedule (multiamp.py) may change between iterations: each is read at every step or reset
 SCHEDULABLE = {"control.drive_share", "disturb.vel_limit_scale", "disturb.joint_vel_termination",
-               "tasks.sit_buffer_s", "tasks.walk_prefix_prob"}
+               "tasks.sit_buffer_s", "tasks.walk_prefix_prob", "rewards.yaw_rate"}
 
 def task_shares(x) -> np.ndarray:
     """walk_prefix_prob as the (duck, stand-up) shares: one number is both."""

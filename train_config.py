@@ -175,11 +175,12 @@ PRESETS = {
                                 "clips": ({}, "data-free: the task reward alone (Sec. III-B)"),
                                 "env.tasks.walk_prefix_s": ((0.0, 0.0), "no walking first"),
                                 "env.rewards.yaw_rate": (-0.25, "D22: the rise holds its heading (the sit-down's data)"),
-                                "iterations": (900, "D21: 300 iterations on the drive in every episode")},
+                                "iterations": (1100, "D21: at 900 it stood, its heading off by 24 degrees")},
                         "schedule": {
                             300: {"env.control.drive_share": ({"ramp": [0.0, 1.0], "until": 600}, "as `paper`'s")},
                             600: {"env.disturb.joint_vel_termination": (True, "as `paper`'s, the limit tightened by 900"),
-                                  "env.disturb.vel_limit_scale": ({"ramp": [2.5, 1.0], "until": 900}, "as `paper`'s, sooner")}}},
+                                  "env.disturb.vel_limit_scale": ({"ramp": [2.5, 1.0], "until": 900}, "as `paper`'s, sooner")},
+                            900: {"env.rewards.yaw_rate": (-1.0, "D22: four times the price of turning, to hold 20 degrees")}}},
     # the other five configurations of Sec. III: `paper` with other task weights; styles of
     # absent tasks have no data
     "standup_only": {"base": "paper", "about": "Sec. III: the stand-up alone", "set": {

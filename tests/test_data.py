@@ -135,17 +135,6 @@ def nominal_height():
 # ---------------------------------------------------------------------------------------
 # Files: present, valid, inside the robot's limits
 # ---------------------------------------------------------------------------------------
-# the stand-up of the capped teacher and its reversal: no stand-up teacher on the drive stands
-# yet (EXPERIMENTS.md#teachers-3), so they stay, and fail the physics checks by their spin
-SPINNING = ("standup", "sitdown")
-
-
-def test_the_stand_up_of_before_fails_by_its_spin():
-    for name in SPINNING:
-        with pytest.raises(md.MotionFileError, match="yaw rate"):
-            clip_physics.check_physics(md.load_clip(DATA / f"{name}.json"))
-
-
 def test_the_files_the_trainer_looks_for_exist():
     assert len(WALKS) >= 5, "several walk_*.json (one per command)"
     for p in CLIPS:
@@ -162,8 +151,7 @@ def test_clip_loads_validates_and_stays_inside_the_joint_limits(path):
     # (measured, the stand-up); a clip beyond that was not made by this robot
     assert (q >= lim[:, 0] - 0.03).all() and (q <= lim[:, 1] + 0.03).all(), "a joint outside its URDF limits"
     assert md.phi_of_clip(c).shape == (c.num_frames, md.PHI_DIM)
-    if path.stem not in SPINNING:
-        clip_physics.check_physics(c)                   # no clamp, wheels that roll, no spin
+    clip_physics.check_physics(c)                       # no clamp, wheels that roll, no spin
 
 
 @pytest.mark.parametrize("path", WALKS + [DATA / "duck.json"], ids=lambda p: p.stem)
@@ -387,9 +375,8 @@ def test_the_shipped_teachers_regenerate_the_committed_clips():
     (c, _), = gen.record_walk_teacher(*gen.load_teacher("walk_teacher"), s)[0]
     committed = clip(gen.walk_name(*TURNING[0])).frames
     assert np.array_equal(c.frames, committed[:c.num_frames]), c.name
-    # the shipped stand-up teacher's recording is the committed one, which the recorder now refuses
-    with pytest.raises(gen.RecordError, match=r"standup.json, frame 45: the heading turned \+184 degrees"):
-        gen.record_standup(*gen.load_teacher("standup_teacher"))
+    # the shipped stand-up teacher's recording is the committed one, frame for frame
+    assert np.array_equal(gen.record_standup(*gen.load_teacher("standup_teacher")).frames, clip("standup.json").frames)
 
 
 # ---------------------------------------------------------------------------------------
