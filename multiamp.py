@@ -46,7 +46,7 @@ import numpy as np
 import torch
 
 from discriminator import MultiStyleDiscriminators
-from ppo import PPO, CheckpointError, start_from_actor
+from ppo import PPO
 from run_files import (FIXED_ON_RESUME, Logger, RunLock, check_checkpoint_fits, keep_checkpoint,  # noqa: F401
                        load_checkpoint, read_checkpoint, save_checkpoint, write_atomically)
 from train_config import (PRESETS, TASK_STYLES, ConfigError, TrainConfig,  # noqa: F401 (the interface)
@@ -96,8 +96,6 @@ def learn(env, samplers: list, cfg: TrainConfig, run_dir: Path, resume: bool = F
     discs = MultiStyleDiscriminators(names, samplers, env.phi_dim, cfg.disc, device)
     ckpt_path = run_dir / "checkpoint.pt"
     start = load_checkpoint(ckpt_path, agent, discs, samplers) if resume else 0
-    if cfg.init_policy and not resume:                   # a fine-tune: the actor of another run
-        start_from_actor(agent, ROOT / cfg.init_policy)
     write_atomically(run_dir / "config.json", lambda tmp: tmp.write_text(json.dumps(asdict(cfg), indent=2)))
     logger = Logger(run_dir, keep_until=start if resume else None)
     from tqdm import tqdm           # the bar: iteration, rate, ETA, steps/s, mean reward
@@ -427,14 +425,7 @@ def config_for_run(args, run_dir: Path) -> TrainConfig:
         if held and not args.overwrite:
             raise ConfigError(f"{run_dir} already holds a run ({', '.join(held)}): continue it with "
                               f"--resume, or start over with --overwrite or another --run-name")
-        cfg = build_config("paper" if args.preset is None else args.preset, flags, args.set or ())[0]
-        if cfg.init_policy:                        # a trial load: networks of these sizes
-            from env_aow import NUM_ACTIONS, NUM_OBS
-            try:
-                start_from_actor(PPO(NUM_OBS, NUM_ACTIONS, 1, cfg.ppo), ROOT / cfg.init_policy)
-            except CheckpointError as err:
-                raise ConfigError(f"init_policy={cfg.init_policy!r}: {str(err).split(': ', 1)[1]}") from None
-        return cfg
+        return build_config("paper" if args.preset is None else args.preset, flags, args.set or ())[0]
     state = read_checkpoint(run_dir / "checkpoint.pt")
     saved = config_from_dict(state["config"])
     check_checkpoint_fits(saved, run_dir)

@@ -569,19 +569,6 @@ def export_actor(ppo: PPO, path: str) -> None:
     torch.jit.script(module).save(path)
 
 
-def start_from_actor(ppo: PPO, path) -> None:
-    """Copy an exported policy.pt's actor and normaliser into ppo (a fine-tune's start); the
-    critic and the action noise stay as initialised. CheckpointError naming the file unless
-    it is export_actor's TorchScript with networks of ppo's sizes."""
-    try:
-        state = torch.jit.load(str(path), map_location="cpu").state_dict()
-        ppo.actor_critic.actor.load_state_dict({k[6:]: v for k, v in state.items() if k.startswith("actor.")})
-        ppo.actor_critic.normalizer.load_state_dict(
-            {k[11:]: v for k, v in state.items() if k.startswith("normalizer.")})
-    except Exception as err:           # not TorchScript, or other layers or sizes
-        raise CheckpointError(f"{path}: not a policy.pt of these networks ({_first_line(err)})") from None
-
-
 # ---------------------------------------------------------------------------------------
 # Reading back: a training checkpoint {"iteration", "ppo": PPO.state_dict(), "config": the
 # run's settings as a dict, ...}, or a shipped policy (export_actor's policy.pt with a

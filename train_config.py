@@ -63,9 +63,6 @@ class TrainConfig:
                                   "standing frames of data/standup.json (0: the paper's setup)")
     clips: dict = opt({"walk": WALK_CLIPS, "duck": DUCK_CLIPS, "sit": SIT_CLIPS},
                       "motion data M^i per style: glob patterns under the repo")
-    init_policy: str = opt("", "a policy.pt (`evaluate.py export`) under the repo whose actor and "
-                               "observation normaliser the policy starts from; the critic, the "
-                               "action noise and every D start fresh (a fine-tune; '': none)")
     ppo: PPOConfig = field(default_factory=PPOConfig)
     disc: DiscConfig = field(default_factory=DiscConfig)
     env: dict = opt({}, "env_aow.EnvConfig fields (num_envs, seed, task_weights come from above)")
@@ -350,8 +347,6 @@ def check_settings(cfg: TrainConfig) -> None:
     if not 0 <= cfg.seed < 2**32:
         raise ConfigError(f"seed={cfg.seed}: must be in [0, 2^32 - 1] (numpy's seeds)")
     check_memory(cfg)
-    if cfg.init_policy and not (ROOT / cfg.init_policy).is_file():   # its networks: multiamp.config_for_run
-        raise ConfigError(f"init_policy={cfg.init_policy!r}: no such file under {ROOT}")
     if not re.fullmatch(r"cpu|cuda(:\d+)?", cfg.device):
         raise ConfigError(f"device={cfg.device!r}: use cpu or cuda (the networks' device)")
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
@@ -411,6 +406,9 @@ def config_from_dict(d: dict) -> TrainConfig:
     except ValueError as err:
         raise ConfigError(str(err)) from None
     schedule.update(d.get("schedule", {}))
+    d = dict(d)                      # init_policy, retired: a fine-tune's start (EXPERIMENTS standup-ft)
+    if (start := d.pop("init_policy", "")) != "":
+        raise ConfigError(f"init_policy={start!r}: this version has no such setting")
     schedule = {int(it): {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
                 for it, changes in schedule.items()}                 # JSON keys are strings
     return TrainConfig(**{**tup(d), "env": env, "schedule": schedule, "ppo": ppo,

@@ -582,3 +582,10 @@ def test_the_walk_tracking_errors_are_averaged_over_the_walk_robots_only():
     stats = multiamp.RolloutStats(["walk"])
     stats.add(zeros, zeros, torch.zeros(4, dtype=torch.long), zeros, {**extras, "task": torch.ones(4)})
     assert "walk/lin_vel_error" not in stats.summary()
+
+
+def test_a_saved_config_with_the_retired_init_policy_loads_only_without_one():
+    saved = json.loads((Path(__file__).resolve().parents[1] / "results/standup_teacher/config.json").read_text())
+    assert saved["init_policy"] == "" and multiamp.config_from_dict(saved).seed == saved["seed"]
+    with pytest.raises(multiamp.ConfigError, match=r"init_policy='a/policy.pt': this version has no such setting"):
+        multiamp.config_from_dict({**saved, "init_policy": "a/policy.pt"})

@@ -1,7 +1,6 @@
 """Tests of ppo.py: hand-computed GAE and losses, checks against independent references
 (an explicit-sum GAE, torch.distributions, pooled statistics), and a short real run of PPO
 on a point-mass task defined here in pure torch."""
-import copy
 import io
 import math
 import pathlib
@@ -547,23 +546,3 @@ def test_the_loaders_give_back_the_saved_agent_and_the_exported_actor(tmp_path):
     torch.testing.assert_close(act(probe.double()), agent.act_inference(probe), rtol=0, atol=1e-6)
     assert iteration == 7 and not act(probe).requires_grad
 
-
-def test_a_fine_tune_starts_from_the_exported_actor_and_refuses_other_networks(tmp_path):
-    import ppo
-    teacher = PPO(6, 2, 1, small_cfg())
-    teacher.actor_critic.normalizer.update(torch.randn(64, 6) * 3 + 1)
-    export_actor(teacher, str(tmp_path / "policy.pt"))
-    student = PPO(6, 2, 1, small_cfg(init_std=0.3, seed=5))
-    critic = copy.deepcopy(student.actor_critic.critic.state_dict())
-    ppo.start_from_actor(student, tmp_path / "policy.pt")
-    probe = torch.randn(5, 6)
-    assert torch.equal(student.act_inference(probe), teacher.act_inference(probe))   # the same mean action
-    for name, weight in critic.items():                  # the critic and the noise as initialised
-        assert torch.equal(student.actor_critic.critic.state_dict()[name], weight), name
-    torch.testing.assert_close(student.actor_critic.log_std.exp(), torch.full((2,), 0.3))
-    wider = PPO(6, 2, 1, PPOConfig(actor_hidden=(128, 64), critic_hidden=(64, 64)))
-    with pytest.raises(ppo.CheckpointError, match=r"policy.pt: not a policy.pt of these networks \(RuntimeError"):
-        ppo.start_from_actor(wider, tmp_path / "policy.pt")
-    (tmp_path / "bytes.pt").write_bytes(b"not torchscript")
-    with pytest.raises(ppo.CheckpointError, match=r"bytes.pt: not a policy.pt of these networks"):
-        ppo.start_from_actor(student, tmp_path / "bytes.pt")

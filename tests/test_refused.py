@@ -24,10 +24,6 @@ REFUSED = [
     (["--set", "disc.batch_size=100000000"], "disc.batch_size=100000000: would take about"),
     (["--seed", "-1"], "seed=-1: must be in [0, 2^32 - 1] (numpy's seeds)"),
     (["--seed", str(2**40)], f"seed={2**40}: must be in [0, 2^32 - 1] (numpy's seeds)"),
-    (["--set", "init_policy=data/policies/none/policy.pt"],
-     "init_policy='data/policies/none/policy.pt': no such file under"),
-    (["--set", "init_policy=data/policies/walk_teacher/policy.pt"],     # [256, 128, 64], smoke [32, 32]
-     "init_policy='data/policies/walk_teacher/policy.pt': not a policy.pt of these networks (RuntimeError"),
     (["--device", "mps"], "device='mps': use cpu or cuda (the networks' device)"),
     (["--set", "schedule={\"5\": {\"env.control.kp\": 1.0}}"], "schedule 5: env.control.kp cannot change mid-run"),
     (["--set", "schedule={\"x\": {\"env.tasks.sit_buffer_s\": 1.0}}"], "schedule: iteration 'x' must be an int >= 0"),
