@@ -146,9 +146,10 @@ PRESETS = {
     "all": {"about": "the three tasks sized for 2 CPU cores, 1000 iterations, no Sec. III-C: the teachers' base",
             "set": {**SIZED_FOR_CPU,
                     "standup_rsi": (0.25, "D13: balancing and sitting practised before the stand-up is found")}},
-    "no_sit_prior": {"base": "paper_calm", "about": "`paper_calm` with a data-free sit-down (Sec. III-B's baseline)",
+    # the twins of `paper` for its comparisons: its settings, only the clips changed
+    "no_sit_prior": {"base": "paper", "about": "`paper` with a data-free sit-down (Sec. III-B's baseline)",
                      "set": {"clips": ({"walk": WALK_CLIPS, "duck": DUCK_CLIPS}, "no sit-down data")}},
-    "no_priors": {"base": "paper_calm", "about": "`paper_calm` with every style data-free: the style score's twin",
+    "no_priors": {"base": "paper", "about": "`paper` with every style data-free: the style score's twin",
                   "set": {"clips": ({}, "no motion data: the task reward alone (Table I)")}},
     "smoke": {"base": "all", "about": "a few iterations in seconds: the end-to-end test", "set": {
         key: (value, "seconds, not a real run") for key, value in (
