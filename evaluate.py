@@ -174,17 +174,32 @@ def standup_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float):
         & (s["alpha"][-1] > math.radians(60.0))
     sitting = (s["phase"] == PHASE_SIT) & alive
     touch = sitting[1:] & s["front_contact"][1:] & ~s["front_contact"][:-1]    # (T-1, N)
-    peaks = {"base_vz": [], "knee_torque": [], "front_force": []}
+    peaks = {"base_vz": [], "knee_torque": [], "front_force": [], "knee_lead": []}
     for robot in np.flatnonzero(stood & touch.any(0)):
         step = int(np.argmax(touch[:, robot])) + 1
         window = slice(max(step - 5, 0), step + 6)
-        for key, values in peaks.items():
-            values.append(np.abs(s[key][window, robot][alive[window, robot]]).max())
+        for key in ("base_vz", "knee_torque", "front_force"):
+            peaks[key].append(np.abs(s[key][window, robot][alive[window, robot]]).max())
+        peaks["knee_lead"].append(knee_lead(s, robot, int(np.argmax(sitting[:, robot])), step) * dt)
     mean = lambda key: float(np.mean(peaks[key])) if peaks[key] else nan        # noqa: E731
     sit = {"success_rate": float(sat.sum() / stood.sum()) if stood.any() else nan,
            "peak_vertical_speed_m_s": mean("base_vz"), "peak_knee_torque_Nm": mean("knee_torque"),
-           "peak_front_wheel_force_N": mean("front_force")}
+           "peak_front_wheel_force_N": mean("front_force"),
+           # Fig. 5's order: share of sit-downs whose hind knees lead the tilt, and by how long
+           "knee_first_rate": float(np.mean(np.array(peaks["knee_lead"]) > 0)) if peaks["knee_lead"] else nan,
+           "knee_lead_s": mean("knee_lead")}
     return stand, sit
+
+
+def knee_lead(s: dict, robot: int, sit_step: int, touch_step: int) -> int:
+    """Steps by which the hind knees lead the trunk's tilt between the sit command and the
+    touchdown (Fig. 5: the prior lowers the centre of gravity with the hind knees first):
+    the step the trunk passes half its tilt (alpha, standing 0 -> four wheels pi/2) minus the
+    step the hind knees pass half their largest flexion change. > 0: knees first."""
+    window = slice(sit_step, touch_step + 1)
+    knee = np.abs(s["hind_knee_q"][window, robot] - s["hind_knee_q"][sit_step, robot])
+    tilt = s["alpha"][window, robot] - s["alpha"][sit_step, robot]
+    return int(np.argmax(tilt >= 0.5 * tilt[-1])) - int(np.argmax(knee >= 0.5 * knee.max()))
 
 
 def style_score(name: str, records: dict, alive: np.ndarray, fell: np.ndarray, dt: float) -> dict:

@@ -26,7 +26,7 @@ def standup_records():
     f = lambda v=0.0: np.full((T, N), v)                                   # noqa: E731
     s = {"phase": f(0).astype(int), "standing": f(0).astype(bool), "front_contact": f(1).astype(bool),
          "alpha": f(1.5), "nav_error": f(0.2), "base_vz": f(0.1), "knee_torque": np.full((T, N, 4), 5.0),
-         "front_force": f(100.0)}
+         "front_force": f(100.0), "hind_knee_q": f(-1.0)}
     alive = f(1).astype(bool)
     # robot 0: stands at t = 2..5, drives (phase 1) from t = 3, sit command at t = 6, front
     # wheels down again at t = 7 with a vertical speed of 0.8 m/s and a knee torque of 30 Nm
@@ -75,6 +75,28 @@ def test_standup_metrics_on_hand_made_records():
     assert sit["peak_vertical_speed_m_s"] == pytest.approx(0.8)  # max |vz| over t = 2..12
     assert sit["peak_knee_torque_Nm"] == pytest.approx(30.0)
     assert sit["peak_front_wheel_force_N"] == pytest.approx(650.0)
+
+
+def test_knee_first_order_of_the_sit_down_on_hand_made_records():
+    """2 robots stand at t = 1..4, sit command at t = 5, front wheels down at t = 10 (0.1 s
+    steps; values exact in binary). Robot 0 bends its hind knees first: flexion change 0, .25,
+    .5, .75, 1, 1 over t = 5..10 passes half of 1 at t = 7; the trunk tilts 0, 0, .25, .5, 1,
+    1.5 and passes half of 1.5 at t = 9: the knees lead by 2 steps = 0.2 s. Robot 1 tilts first: half its
+    tilt at t = 6, half its knee change at t = 9: -3 steps = -0.3 s. Mean (0.2 - 0.3) / 2."""
+    T, N, dt = 12, 2, 0.1
+    f = lambda v=0.0: np.full((T, N), v)                                   # noqa: E731
+    s = {"phase": f(0).astype(int), "standing": f(0).astype(bool), "front_contact": f(1).astype(bool),
+         "alpha": f(0.0), "nav_error": f(0.0), "base_vz": f(0.0), "knee_torque": np.zeros((T, N, 4)),
+         "front_force": f(0.0), "hind_knee_q": f(-1.0)}
+    s["standing"][1:5], s["phase"][5:], s["front_contact"][1:10] = True, 2, False
+    s["alpha"][5:11, 0] = 0, 0, .25, .5, 1, 1.5
+    s["alpha"][5:11, 1] = 0, 1, 1.25, 1.5, 1.5, 1.5
+    s["hind_knee_q"][5:11, 0] = -1.0, -1.25, -1.5, -1.75, -2.0, -2.0     # flexes by 1
+    s["hind_knee_q"][5:11, 1] = -1.0, -1.0, -1.0, -1.25, -2.0, -2.0
+    s["alpha"][11], s["hind_knee_q"][11] = 1.5, -2.0
+    _, sit = evaluate.standup_metrics(s, f(1).astype(bool), np.zeros(N, bool), dt)
+    assert sit["knee_first_rate"] == pytest.approx(0.5)
+    assert sit["knee_lead_s"] == pytest.approx(-0.05)
 
 
 def test_walk_metrics_skip_the_first_second_and_split_by_direction():
