@@ -125,6 +125,22 @@ def alpha_angle(rot: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(rot[:, 2, 0], -1.0, 1.0))
 
 
+def camera_matrices(camera: dict, width: int, height: int) -> tuple:
+    """Bullet's view and projection matrices (16 numbers each, column-major) of a camera
+    {"target", "distance", "yaw", "pitch"}: 60 degrees of view, z up."""
+    view = pb.computeViewMatrixFromYawPitchRoll(camera["target"], camera["distance"], camera["yaw"],
+                                                camera["pitch"], 0, 2)
+    return view, pb.computeProjectionMatrixFOV(60, width / height, 0.05, 30)
+
+
+def pixels(points: np.ndarray, camera: dict, width: int, height: int) -> np.ndarray:
+    """Where world points (n, 3) fall in camera's image: (n, 2) pixel x (right), y (down)."""
+    view, proj = (np.array(m).reshape(4, 4).T for m in camera_matrices(camera, width, height))
+    clip = proj @ view @ np.c_[points, np.ones(len(points))].T              # (4, n)
+    ndc = clip[:2] / clip[3]                                                  # -1..1, y up
+    return np.stack([(ndc[0] + 1) / 2 * width, (1 - ndc[1]) / 2 * height], 1)
+
+
 def torque_speed_clip(tau, qd, saturation: float, speed: float, limit: float):
     """An electric drive's torque-speed curve (Isaac Lab's DCMotor model): the torque it can
     give in the direction it turns falls linearly from `saturation` at rest to 0 at `speed`
@@ -356,12 +372,11 @@ class Scene:
                                self.wheel_b], 1)
 
     def render(self, idx, width, height, camera):
-        """uint8 (height, width, 3) images, a camera following each robot of idx."""
+        """uint8 (height, width, 3) images, a camera following each robot of idx (or held
+        on camera["target"])."""
         p, images = self.p, []
-        proj = p.computeProjectionMatrixFOV(60, width / height, 0.05, 30)
         for robot in idx:
-            view = p.computeViewMatrixFromYawPitchRoll(self.pos[robot].tolist(), camera["distance"],
-                                                       camera["yaw"], camera["pitch"], 0, 2)
+            view, proj = camera_matrices({"target": self.pos[robot].tolist(), **camera}, width, height)
             img = p.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER)[2]
             images.append(np.asarray(img, dtype=np.uint8).reshape(height, width, 4)[..., :3].copy())
         return images
@@ -880,6 +895,7 @@ class World(Scene, RoughTerrain, Pushes, DriveModel):
                 "goal_dx": goal_dx,
                 "knee_torque": self.tau[:, KFE], "base_vz": self.lin_w[:, 2], "command": cmd,
                 "hind_knee_q": self.q[:, KFE[2:]].mean(1),           # LH, RH (motion_data.LEGS)
+                "base_xyz": self.pos.copy(),                         # world frame (Fig. 5's path)
                 "lin_vel_error": np.linalg.norm(cmd[:, :2] - lin_b[:, :2], axis=1) * (tasks == TASK_WALK),
                 "ang_vel_error": np.abs(cmd[:, 2] - self.ang_b[:, 2]) * (tasks == TASK_WALK),
                 "nav_error": np.abs(cmd[:, 0] + lin_b[:, 2]) * (tasks == TASK_STANDUP),

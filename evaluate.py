@@ -495,6 +495,44 @@ def export_onnx(torchscript: Path, out: Path) -> Path:
     return out
 
 
+# ========== Fig. 5's view: the sit-down frame by frame, the base's path drawn on it
+STRIP_S = (0.0, 0.3, 0.6, 0.9, 1.2, 1.5)               # s after the sit command
+STRIP_CAMERA = {"distance": 2.4, "yaw": 0.0, "pitch": 0.0}    # from the side (x right, z up)
+STRIP_SIZE = (320, 240)
+
+
+def sit_strip(path: Path, robots: int = 8) -> tuple:
+    """robots of the policy stand up and are commanded to sit at 5 s; the first whose episode
+    runs on to the last frame -> (its frames at STRIP_S after the command, from a side camera
+    held where it was then; its base's path from the command on in those frames' pixels
+    (n, 2); the path's steps per s; which robot). None if every episode ended before."""
+    act, config, _ = load_policy(path)
+    env = env_for(config, num_envs=robots, seed=7, task_weights=(0.0, 0.0, 1.0), walk_prefix_s=(0.0, 0.0),
+                  sit_time_s=(5.0, 5.0), robots_per_world=1)
+    sit = round(5.0 / env.dt)
+    shots = [sit + round(t / env.dt) for t in STRIP_S]
+    frames, xyz, cameras, ended = [], [], [], np.zeros(robots, bool)
+    try:
+        obs = env.reset()
+        for step in range(1, shots[-1] + 1):                  # the state after `step` steps
+            obs, _, dones, extras = env.step(act(obs))
+            base = np.asarray(extras["state"]["base_xyz"], dtype=float)        # (robots, 3)
+            ended |= dones.numpy().astype(bool) & (step < shots[-1])
+            if step == sit:
+                cameras = [{**STRIP_CAMERA, "target": [x, y, 0.45]} for x, y, _ in base]
+            if step >= sit:
+                xyz.append(base)
+            if step in shots:
+                frames.append([env.render([k], *STRIP_SIZE, cameras[k])[0] for k in range(robots)])
+    finally:
+        env.close()
+    if ended.all():
+        return None
+    k = int(np.argmin(ended))
+    return ([f[k] for f in frames], env_aow.pixels(np.array(xyz)[:, k], cameras[k], *STRIP_SIZE),
+            1.0 / env.dt, k)
+
+
 # ========== play: a scripted tour of the skills as a GIF, learning-curve plots, TorchScript
 def play(path: Path, run_dir: Path) -> str:
     """Robot 0 walks, then ducks under its table; robot 1 walks, stands up, drives on two
@@ -688,6 +726,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("runs", nargs="+", help="run folders, or run names under --runs-dir")
     f.add_argument("--out", required=True, type=Path, help="the PNG to write")
     f.add_argument("--runs-dir", default=str(ROOT / "runs"))
+    s = sub.add_parser("fig5", help="the paper's Fig. 5 view: a row of sit-down frames per policy, seen "
+                       "from the side, the base's path drawn on them")
+    s.add_argument("policies", nargs="+", help="run names under --runs-dir (their checkpoint.pt; paper "
+                   "without one: policies/paper) or policy.pt / checkpoint.pt files")
+    s.add_argument("--out", required=True, type=Path, help="the PNG to write")
+    s.add_argument("--runs-dir", default=str(ROOT / "runs"))
     for command in (e, r, p, x):
         command.add_argument("--run-name", default="paper")
         command.add_argument("--checkpoint", default=None, help="a checkpoint.pt or a shipped policy.pt "
@@ -701,6 +745,15 @@ def run_command(args) -> str:
     """Does what args asks. -> what to print"""
     if args.command == "fig6":
         return figures.fig6([run if Path(run).is_dir() else Path(args.runs_dir) / run for run in args.runs], args.out)
+    if args.command == "fig5":
+        paths = [Path(p) if Path(p).is_file() else policy_of(Path(args.runs_dir) / p, None) for p in args.policies]
+        rows = []
+        for name, path in zip(args.policies, paths):
+            if (strip := sit_strip(path)) is None:
+                raise EvalError(f"{path}: no robot of 8 ran on through the sit-down; nothing to draw")
+            frames, px, rate, robot = strip
+            rows.append((f"{name} (robot {robot})", frames, px, rate))
+        return f"wrote {figures.fig5(rows, STRIP_S, args.out)}"
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", args.run_name):
         raise EvalError(f"--run-name {args.run_name!r}: one folder name under {args.runs_dir} (letters, "
                         f"digits, '.', '_', '-'; not starting with '.' or '-')")

@@ -1,4 +1,5 @@
-"""Learning curves from runs' metrics.csv: a run's curves.png, and the paper's Fig. 6.
+"""Learning curves from runs' metrics.csv: a run's curves.png, and the paper's Fig. 6; the
+drawing of Fig. 5's view (its frames come from evaluate.py sit_strip).
 
 Paper: Vollenweider et al., arXiv:2203.14912, Sec. III and Fig. 6: the stand-up reward
 r_stand, the two-wheel angular-velocity tracking reward and the maximum stand duration over
@@ -33,6 +34,32 @@ PLOTS = (("train/reward", "train/task_reward", "train/style_reward"),
 STAND_TERMS = tuple(f"rew/{name}" for name, row in REWARD_TERMS.items() if row[1] == "standing_up")
 FIG6 = {"r_stand": STAND_TERMS, "r_stand track ang vel": ("rew/track_ang",),
         "max stand duration (s)": ("episode/stand_duration_max_s",)}
+
+
+def fig5(rows: list, times: tuple, out: Path) -> Path:
+    """Fig. 5's view -> out (PNG): a row of frames per policy, rows = [(label, frames, path,
+    rate)]: frame k at times[k] s after the sit command, path (n, 2) the base's pixels from
+    the command on at rate steps per s, drawn in red up to each frame's time."""
+    from PIL import Image, ImageDraw
+    strips = []
+    for label, frames, path, rate in rows:
+        drawn = []
+        for t, frame in zip(times, frames):
+            image = Image.fromarray(frame)
+            draw = ImageDraw.Draw(image)
+            upto = [tuple(map(float, p)) for p in path[: round(t * rate) + 1]]
+            if len(upto) > 1:
+                draw.line(upto, fill=RED, width=2)
+            x, y = upto[-1]
+            draw.ellipse([x - 3, y - 3, x + 3, y + 3], fill=RED)
+            draw.text((4, 4), f"{label}, +{t:.1f} s", fill=(0, 0, 0))
+            drawn.append(np.asarray(image))
+        strips.append(np.concatenate(drawn, axis=1))
+    Image.fromarray(np.concatenate(strips, axis=0)).save(out)
+    return Path(out)
+
+
+RED = (220, 30, 30)
 
 
 class FigureError(ValueError):

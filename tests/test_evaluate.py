@@ -518,3 +518,46 @@ def test_fig6_draws_a_line_per_preset_and_prints_each_runs_reach(tmp_path):
     (runs[0] / "config.json").unlink()
     with pytest.raises(figures.FigureError, match="a1/config.json not found"):
         figures.fig6(runs, tmp_path / "fig6.png")
+
+
+# ---- Fig. 5's view: the projection of the base's path, and its drawing
+def test_pixels_put_the_target_at_the_centre_and_a_point_above_it_higher():
+    """Side camera (yaw 0, pitch 0) 2.4 m from the target, 60 degrees vertical view, 320 x 240:
+    a point 0.1 m above the target lies at ndc y = (0.1 / 2.4) / tan(30 deg) = 0.07217, pixel
+    y = (1 - 0.07217) / 2 x 240 = 111.34; 0.1 m along +x at ndc x = 0.07217 / (320 / 240),
+    pixel x = (1 + 0.05413) / 2 x 320 = 168.66."""
+    import env_aow
+    camera = {"target": [1.0, 2.0, 0.45], "distance": 2.4, "yaw": 0.0, "pitch": 0.0}
+    px = env_aow.pixels(np.array([[1.0, 2.0, 0.45], [1.0, 2.0, 0.55], [1.1, 2.0, 0.45]]), camera, 320, 240)
+    assert px[0] == pytest.approx([160.0, 120.0], abs=1e-4)      # Bullet: float32 matrices
+    assert px[1] == pytest.approx([160.0, 111.34], abs=0.01)
+    assert px[2] == pytest.approx([168.66, 120.0], abs=0.01)
+
+
+def test_fig5_draws_the_path_up_to_each_frames_time(tmp_path):
+    """2 policies x 2 black 20 x 10 frames at +0.0 and +0.2 s; a path along y = 7 from x = 1
+    to 18 at 10 steps per s: at +0.0 s only its first point (a dot at x = 1), at +0.2 s the
+    line to its third point, x = 18; the second row's second frame has the same line."""
+    frames = [np.zeros((10, 20, 3), np.uint8)] * 2
+    path = np.array([[1.0, 7.0], [9.0, 7.0], [18.0, 7.0]])
+    out = figures.fig5([("a", frames, path, 10.0), ("b", frames, path, 10.0)], (0.0, 0.2), tmp_path / "f.png")
+    from PIL import Image
+    image = np.asarray(Image.open(out))
+    assert image.shape == (20, 40, 3)                       # 2 rows of 2 frames
+    assert tuple(image[7, 20 + 12]) == figures.RED          # frame 2, on the line at x = 12
+    assert tuple(image[7, 12]) == (0, 0, 0)                 # frame 1: no line yet at x = 12
+    assert tuple(image[10 + 7, 20 + 12]) == figures.RED     # row 2, frame 2
+
+
+def test_sit_strip_of_the_shipped_policy_follows_its_base_down():
+    """A short real run: the shipped policy's robot sits down at 5 s. Six frames; the path
+    covers 1.5 s of 0.02 s steps (76 points); the camera is held on the base at the command,
+    so the first point lies at the image's middle column (x = 160 of 320); the base ends
+    lower than it began, so further down the image (larger y)."""
+    strip = evaluate.sit_strip(evaluate.SHIPPED, robots=1)
+    assert strip is not None, "the shipped policy's robot 0 fell before sitting down"
+    frames, px, rate, robot = strip
+    assert len(frames) == 6 and frames[0].shape == (240, 320, 3) and robot == 0
+    assert px.shape == (76, 2) and rate == pytest.approx(50.0)
+    assert px[0, 0] == pytest.approx(160.0, abs=1e-3)
+    assert px[-1, 1] > px[0, 1] + 20
