@@ -12,7 +12,7 @@ rew/<term> so), so that a task with fewer robots is not diluted.
 its runs (seeds), a band from the lowest to the highest; and prints, per run, the first
 iteration at which r_stand reaches 90 % of its final value (reach_iteration).
 Its own file because evaluate.py scores policies; this reads what training logged.
-Imports: numpy, matplotlib (inside the plotting functions), the standard library, aow_config.
+Imports: numpy, matplotlib and PIL (inside the drawing functions), the standard library, aow_config.
 """
 from __future__ import annotations
 

@@ -128,9 +128,7 @@ PRESETS = {
                                                           "the drive is in every episode"),
               "env.disturb.vel_limit_scale": ({"ramp": [2.5, 1.0], "until": 1200},
                                               "loose first (28 rad/s): the full limit ends most random-action steps")},
-        1200: {"env.tasks.sit_buffer_s": (0.5, "D27: the touchdown comes 0.5-0.7 s after the sit command; "
-                                               "once the limits are full, Table II's terms see it"),
-               "env.tasks.walk_prefix_prob": ([1.0, 0.75], "D28: a quarter of the stand-ups commanded at the "
+        1200: {"env.tasks.walk_prefix_prob": ([1.0, 0.75], "D28: a quarter of the stand-ups commanded at the "
                                                            "first step; from the first iteration on it cost the stand-up")},
     }},
     # `paper` without Sec. III-C (its settings back at their defaults, no schedule): the

@@ -4,7 +4,7 @@ A concept file may import only what its docstring allows: ppo.py and discriminat
 + the standard library, motion_data.py numpy (+ torch; its `check` clip_physics), clip_physics.py numpy and motion_data, env_aow.py adds pybullet and
 motion_data (for the one phi definition), style_fidelity.py numpy, torch and motion_data (the
 clips it scores against), evaluate.py needs env_aow, ppo, motion_data, style_fidelity and figures (not
-multiamp), figures.py numpy, matplotlib and aow_config (Table II's terms),
+multiamp), figures.py numpy, matplotlib, PIL and aow_config (Table II's terms),
 multiamp.py wires them all.
 """
 import ast
@@ -26,7 +26,7 @@ THIRD_PARTY = {
     "workers.py": {"numpy"},
     "evaluate.py": {"numpy", "torch", "pybullet", "matplotlib", "PIL", "onnx", "env_aow", "ppo", "motion_data",
                     "style_fidelity", "figures"},
-    "figures.py": {"numpy", "matplotlib", "aow_config"},
+    "figures.py": {"numpy", "matplotlib", "PIL", "aow_config"},
     "style_fidelity.py": {"numpy", "torch", "motion_data"},
     "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "aow_config", "train_config", "run_files", "ppo", "discriminator", "motion_data",
                     "evaluate"},

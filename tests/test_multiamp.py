@@ -556,7 +556,8 @@ def test_a_config_saved_with_curricula_loads_as_their_schedule():
     assert env == {"rewards": {}, "control": {"actuator_model": True, "drive_share": 0.0},
                    "disturb": {"joint_vel_termination": False}, "tasks": {"walk_prefix_prob": [1.0, 1.0]}}
     paper = multiamp.build_config("paper")[0].schedule
-    assert json.dumps(schedule) == json.dumps(paper)                          # the same entries
+    # the same entries, and the 0.5 s sit buffer from 1200 that `paper` had then
+    assert json.dumps(schedule) == json.dumps({**paper, 1200: {"env.tasks.sit_buffer_s": 0.5, **paper[1200]}})
     with pytest.raises(ValueError, match="task_weights_from .* no longer supported"):
         env_aow.upgrade_settings({"task_weights_from": 1200})
     with pytest.raises(ValueError, match=r"\['no_such'\] are no longer known"):
