@@ -136,6 +136,8 @@ def walk_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float) -> dic
             "ang_vel_error_turning_rad_s": mean_or_nan(s["ang_vel_error"][turning]),
             "commanded_yaw_turning_rad_s": mean_or_nan(yaw_cmd[turning]),
             "fall_rate_turning": mean_or_nan(fell[turner]),
+            # of fall_rate: the episodes the joint-velocity limits ended (Sec. III-C, D26)
+            "fall_rate_joint_limit": float((s["too_fast"] & alive).any(0).mean()),
             "fall_rate_straight": mean_or_nan(fell[~turner]),
             # the walk clips drive at 0.639 m (data/README.md): lower is a crouch
             "mean_base_height_m": float(s["base_height"][settled].mean())}

@@ -46,7 +46,8 @@ def walk_records(errors=(0.1, 0.3)):
     (9 m/s before it, which the table skips); robot 0 forwards, robot 1 backwards and falls."""
     T, N, dt = 100, 2, 0.02
     s = {"lin_vel_error": np.zeros((T, N)), "ang_vel_error": np.full((T, N), 0.3),
-         "command": np.zeros((T, N, 3)), "base_height": np.full((T, N), 0.6)}
+         "command": np.zeros((T, N, 3)), "base_height": np.full((T, N), 0.6), "too_fast": np.zeros((T, N), bool)}
+    s["too_fast"][60, 1] = True                       # robot 1's fall: the joint-velocity limits
     s["lin_vel_error"][:50] = 9.0                     # ignored: inside the first second
     s["lin_vel_error"][50:] = errors
     s["command"][:, 0, 0], s["command"][:, 1, 0] = 0.5, -0.5
@@ -105,6 +106,7 @@ def test_walk_metrics_skip_the_first_second_and_split_by_direction():
     assert m["lin_vel_error_forward_m_s"] == pytest.approx(0.1)
     assert m["lin_vel_error_backward_m_s"] == pytest.approx(0.3)
     assert m["fall_rate"] == 0.5 and m["ang_vel_error_rad_s"] == pytest.approx(0.3)
+    assert m["fall_rate_joint_limit"] == 0.5          # 1 of 2 robots, the one that fell
     # no yaw commanded: no turning steps, and both robots count as straight (1 of 2 fell)
     assert np.isnan(m["ang_vel_error_turning_rad_s"]) and np.isnan(m["fall_rate_turning"])
     assert m["fall_rate_straight"] == 0.5
@@ -113,7 +115,7 @@ def test_walk_metrics_skip_the_first_second_and_split_by_direction():
 def test_walk_metrics_split_the_yaw_error_and_falls_by_turning():
     T, N, dt = 100, 3, 0.02
     s = {"lin_vel_error": np.zeros((T, N)), "ang_vel_error": np.zeros((T, N)),
-         "command": np.zeros((T, N, 3)), "base_height": np.full((T, N), 0.6)}
+         "command": np.zeros((T, N, 3)), "base_height": np.full((T, N), 0.6), "too_fast": np.zeros((T, N), bool)}
     s["command"][:, :, 2] = 0.8, -0.5, 0.1            # robots 0, 1 turn (|yaw| >= 0.3), 2 not
     s["ang_vel_error"][:, 0], s["ang_vel_error"][:, 1] = 0.8, 0.4    # 0 does not turn at all
     s["ang_vel_error"][:, 2] = 0.05
