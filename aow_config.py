@@ -56,8 +56,6 @@ class Tasks:
     sit_buffer_s: float = 1.0               # paper Sec. III-B "predefined time" (chosen)
     walk_prefix_s: tuple = (0.0, 0.0)       # duck/stand-up episodes may start walking (off)
     walk_prefix_vx: float = 0.5             # forward command while walking the prefix
-    walk_prefix_turns: bool = False         # a stand-up's prefix walks a command of the walk's
-                                            # ranges (cmd_vx, cmd_yaw), turning too (chosen)
     walk_prefix_prob: tuple = (1.0, 1.0)    # share of duck, stand-up episodes that walk first (the
                                             # rest: the command at step 0); one number: both
     table_clearance: float = 0.62           # duck table underside, chosen below the trunk top (0.73 m)
@@ -252,8 +250,9 @@ def by_name(cfg: EnvConfig) -> dict:
 
 # settings that are gone, with the value that meant "off": a config with that value loads, any
 # other is refused. leg_speed_cap was Bullet's per-body speed limit, which held the wheels at
-# the legs' 7.5 rad/s in the teachers' recordings (EXPERIMENTS.md#teachers-3)
-RETIRED = {"control.leg_speed_cap": 0.0}
+# the legs' 7.5 rad/s in the teachers' recordings (EXPERIMENTS.md#teachers-3); walk_prefix_turns
+# gave stand-up prefixes turning commands, no gain at seeds 1, 2 (EXPERIMENTS.md#prefix-turns)
+RETIRED = {"control.leg_speed_cap": 0.0, "tasks.walk_prefix_turns": False}
 
 
 def drop_retired(env: dict) -> dict:
@@ -350,8 +349,7 @@ RULES = {
     "commands": {"cmd_vx": "range", "cmd_vy": "range", "cmd_yaw": "range", "cmd_resample_s": ">0",
                  "nav_vx": "range", "nav_yaw": "range"},
     "tasks": {"episode_s": ">0", "sit_time_s": "range>=0", "sit_buffer_s": ">=0", "walk_prefix_s": "range>=0",
-              "walk_prefix_vx": "finite", "walk_prefix_turns": "bool",
-              "walk_prefix_prob": "shares", "table_clearance": ">0",
+              "walk_prefix_vx": "finite", "walk_prefix_prob": "shares", "table_clearance": ">0",
               "table_size": "3>0", "table_dist": "range>=0", "goal_behind": ">=0", "duck_cmd_vx": ">=0",
               "table_terminates": "bool", "hop_limit_m": ">=0", "reset_joint_noise": ">=0", "reset_vel_noise": ">=0"},
     "control": {"kp": ">0", "kd": ">=0", "action_scale": ">0", "clip_actions": ">0", "leg_torque_limit": ">0",

@@ -593,7 +593,6 @@ class World(Scene, RoughTerrain, Pushes, DriveModel):
         self.over_steps = np.zeros(n, int)              # policy steps in a row beyond a velocity limit
         self.stood, self.table_c = np.zeros((2, n), bool)
         self.cmd_base, self.goal_x, self.table_x = np.zeros((n, 3)), np.zeros(n), np.zeros((n, 2))
-        self.prefix_cmd = np.tile([self.cfg.tasks.walk_prefix_vx, 0.0, 0.0], (n, 1))   # while walking first
         self.last_a, self.qd_prev, self.tau = np.zeros((3, n, 16))
         self._allocate_pushes()
         self._allocate_drive()
@@ -615,8 +614,7 @@ class World(Scene, RoughTerrain, Pushes, DriveModel):
         cmd = self.cmd_base.copy()
         cmd[(self.tasks == TASK_STANDUP) & (ep_step >= self.sit_step)] = 0.0   # navigation ends on "sit"
         cmd[(self.tasks == TASK_DUCK) & (self.pos[:, 0] < self.goal_x), 0] = self.cfg.tasks.duck_cmd_vx
-        walking = ep_step < self.prefix
-        cmd[walking] = self.prefix_cmd[walking]
+        cmd[ep_step < self.prefix] = (self.cfg.tasks.walk_prefix_vx, 0.0, 0.0)
         return cmd
 
     def _sample_commands(self, idx):
@@ -700,8 +698,6 @@ class World(Scene, RoughTerrain, Pushes, DriveModel):
         prefix = self.prefix[robot] = int(round(r.uniform(*cfg.tasks.walk_prefix_s) / dt)) if walks else 0
         self.sit_step[robot] = prefix + int(round(r.uniform(*cfg.tasks.sit_time_s) / dt)) \
             if task == TASK_STANDUP else NEVER
-        if task == TASK_STANDUP and walks and cfg.tasks.walk_prefix_turns:   # no draw when off
-            self.prefix_cmd[robot] = r.uniform(*cfg.commands.cmd_vx), 0.0, r.uniform(*cfg.commands.cmd_yaw)
         if task == TASK_DUCK:
             origin = self.origin[robot]
             # the table lies further on by the distance the prefix walks

@@ -576,18 +576,6 @@ def test_walk_prefix_switches_from_walk_to_the_task_style():
     env.close()
 
 
-def test_walk_prefix_turns_gives_stand_up_prefixes_a_walk_command_and_the_duck_its_straight_one():
-    # 8 duck and 8 stand-up robots (weights 1:1), a 5-step prefix; command column 2 is yaw
-    env = make(n=16, weights=(0, 1, 1), walk_prefix_s=(0.1, 0.1), walk_prefix_turns=True)
-    env.reset()
-    cmd, tasks = env.step(zeros(env))[3]["state"]["command"].numpy(), env.worlds[0].tasks   # one world
-    up, duck = cmd[tasks == env_aow.TASK_STANDUP], cmd[tasks == env_aow.TASK_DUCK]
-    np.testing.assert_allclose(duck, np.tile([0.5, 0, 0], (len(duck), 1)))   # the table lies ahead
-    # eight draws from cmd_vx, cmd_yaw = (-1, 1): all in range, not all the same, some turning
-    assert (np.abs(up[:, [0, 2]]) <= 1).all() and np.ptp(up[:, 2]) > 0.1 and (np.abs(up[:, 2]) > 0.2).any()
-    env.close()
-
-
 def test_walk_prefix_prob_gives_the_rest_their_command_at_the_first_step():
     # prefix 0.1 s = 5 steps; at share 0 no stand-up robot walks, at 1 every one, at 0.5
     # about half of 64 (binomial sd 4: 32 +- 16 is 4 sd wide); the duck's share is its own
@@ -835,6 +823,9 @@ def test_the_teachers_drive_bounds_the_legs_and_leaves_the_wheels_free():
         env_aow.upgrade_settings({"control": {"leg_speed_cap": 7.5}})
     assert env_aow.upgrade_settings({"control": {"leg_speed_cap": 0.0, "kp": 80.0}})[0] == {"control": {"kp": 80.0}}
     assert env_aow.upgrade_settings({"leg_speed_cap": 0.0, "kp": 80.0})[0] == {"rewards": {}, "control": {"kp": 80.0}}
+    assert env_aow.upgrade_settings({"tasks": {"walk_prefix_turns": False}})[0] == {"tasks": {}}
+    with pytest.raises(ValueError, match="walk_prefix_turns is no longer supported"):
+        env_aow.upgrade_settings({"tasks": {"walk_prefix_turns": True}})
 
 
 def test_pushes_and_randomisation_switches():
