@@ -728,6 +728,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("runs", nargs="+", help="run folders, or run names under --runs-dir")
     f.add_argument("--out", required=True, type=Path, help="the PNG to write")
     f.add_argument("--runs-dir", default=str(ROOT / "runs"))
+    t = sub.add_parser("seeds", help="the README's seeds table of runs' eval.json: a column per run, the "
+                       "mean and the worst, * where a target is missed")
+    t.add_argument("runs", nargs="+", help="run names under --runs-dir, folders holding eval.json, or eval.json files")
+    t.add_argument("--runs-dir", default=str(ROOT / "runs"))
     s = sub.add_parser("fig5", help="the paper's Fig. 5 view: a row of sit-down frames per policy, seen "
                        "from the side, the base's path drawn on them")
     s.add_argument("policies", nargs="+", help="run names under --runs-dir (their checkpoint.pt; paper "
@@ -747,6 +751,12 @@ def run_command(args) -> str:
     """Does what args asks. -> what to print"""
     if args.command == "fig6":
         return figures.fig6([run if Path(run).is_dir() else Path(args.runs_dir) / run for run in args.runs], args.out)
+    if args.command == "seeds":
+        files = [Path(r) if Path(r).is_file() else (Path(r) if Path(r).is_dir() else Path(args.runs_dir) / r) / "eval.json"
+                 for r in args.runs]
+        if missing := [str(f) for f in files if not f.is_file()]:
+            raise EvalError(f"no eval.json at {', '.join(missing)}: evaluate the run first")
+        return figures.seeds_table({Path(r).name.removesuffix(".json"): read_eval(f) for r, f in zip(args.runs, files)})
     if args.command == "fig5":
         paths = [Path(p) if Path(p).is_file() else policy_of(Path(args.runs_dir) / p, None) for p in args.policies]
         rows = []

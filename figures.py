@@ -151,6 +151,58 @@ def fig6(run_dirs: list, out: Path) -> str:
     return "\n".join(lines + [f"wrote {out}"])
 
 
+# the README's seeds table: a row per metric of eval.json -> (its keys, the better side, its
+# target or None, x 100 for a rate); the 8 skill targets are the rows with a target but D's
+SEEDS_ROWS = {
+    "walk: velocity error m/s (< 0.2)": (("walk", "lin_vel_error_m_s"), "low", 0.2, 1),
+    "walk: yaw-rate error rad/s (< 0.25)": (("walk", "ang_vel_error_rad_s"), "low", 0.25, 1),
+    "walk: robots that fell % (none)": (("walk", "fall_rate"), "low", 0.0, 100),
+    "duck % (>= 90)": (("duck", "success_rate"), "high", 0.9, 100),
+    "walk -> duck % (>= 90)": (("switch_walk_to_duck", "success_rate"), "high", 0.9, 100),
+    "stand-up % (>= 90)": (("standup", "success_rate"), "high", 0.9, 100),
+    "walk -> stand % (>= 90)": (("switch_walk_to_stand", "success_rate"), "high", 0.9, 100),
+    "sit-down % (>= 90)": (("sitdown", "success_rate"), "high", 0.9, 100),
+    "sit-down touchdown m/s": (("sitdown", "peak_vertical_speed_m_s"), "low", None, 1),
+    "sit-down front-wheel force N": (("sitdown", "peak_front_wheel_force_N"), "low", None, 1),
+    "sit-down knee torque Nm": (("sitdown", "peak_knee_torque_Nm"), "low", None, 1),
+    "sit-down hind knees first %": (("sitdown", "knee_first_rate"), "high", None, 100),
+    **{f"D accuracy, last 500, {s} (<= 0.9)": (("disc_accuracy", s), "low", 0.9, 1) for s in ("walk", "duck", "sit")},
+    **{f"style distance, {s}": (("style", s, "nn_distance"), "low", None, 1) for s in ("walk", "duck", "sit")},
+    **{f"{push} pushes: {skill} %": (("robustness", f"{push}_pushes", skill), "high", None, 100)
+       for push in ("random", "timed") for skill in ("standup", "sitdown")},
+}
+
+
+def number(x: float) -> str:
+    """3 significant digits, whole numbers from 1000 on (no exponent)."""
+    return f"{x:.0f}" if abs(x) >= 1000 else f"{x:.3g}"
+
+
+def seeds_table(evals: dict) -> str:
+    """A markdown table of eval.json tables {column name: table}: a column per run, then the
+    mean and the worst; * marks a missed target. Rows no run has are left out."""
+    def value(table, keys):
+        for key in keys:
+            table = table.get(key) if isinstance(table, dict) else None
+        return None if table is None or (isinstance(table, float) and np.isnan(table)) else float(table)
+    lines = ["| metric (target) | " + " | ".join(evals) + " | mean | worst |",
+             "| --- |" + " --- |" * (len(evals) + 2)]
+    met = np.zeros(len(evals), int)
+    for label, (keys, better, target, scale) in SEEDS_ROWS.items():
+        values = [value(table, keys) for table in evals.values()]
+        have = [v for v in values if v is not None]
+        if not have:
+            continue
+        ok = lambda v: target is None or (v <= target if better == "low" else v >= target)   # noqa: E731
+        cell = lambda v: "" if v is None else number(v * scale) + ("" if ok(v) else "*")     # noqa: E731
+        if target is not None and not label.startswith("D "):
+            met += [v is not None and ok(v) for v in values]
+        worst = max(have) if better == "low" else min(have)
+        lines.append(f"| {label} | " + " | ".join(map(cell, values)) + f" | {number(np.mean(have) * scale)} | {cell(worst)} |")
+    lines.append("| skill targets met | " + " | ".join(f"{m} of 8" for m in met) + f" | {met.mean():.3g} | {met.min()} of 8 |")
+    return "\n".join(lines)
+
+
 def band(ax, curves: list, label: str) -> None:
     """The mean of curves over their common iterations, between their lowest and highest."""
     if not curves:

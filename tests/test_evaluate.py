@@ -563,3 +563,29 @@ def test_sit_strip_of_the_shipped_policy_follows_its_base_down():
     assert px.shape == (76, 2) and rate == pytest.approx(50.0)
     assert px[0, 0] == pytest.approx(160.0, abs=1e-3)
     assert px[-1, 1] > px[0, 1] + 20
+
+
+def test_seeds_table_by_hand():
+    """Two runs: walk errors 0.1 and 0.3 m/s (mean 0.2, worst the larger, 0.3, missed: *);
+    duck 1.0 and 0.5 (mean 75 %, worst 50*); a force of 1234.4 N prints whole; run b has no
+    sit-down: its cell is blank and the mean is a's. Targets met: a 2 (walk, duck), b 0."""
+    a = {"walk": {"lin_vel_error_m_s": 0.1}, "duck": {"success_rate": 1.0},
+         "sitdown": {"peak_front_wheel_force_N": 1234.4}}
+    b = {"walk": {"lin_vel_error_m_s": 0.3}, "duck": {"success_rate": 0.5}}
+    rows = {line.split(" | ")[0].lstrip("| "): line.strip("| ").split(" | ")[1:]
+            for line in figures.seeds_table({"a": a, "b": b}).splitlines()[2:]}
+    assert rows["walk: velocity error m/s (< 0.2)"] == ["0.1", "0.3*", "0.2", "0.3*"]
+    assert rows["duck % (>= 90)"] == ["100", "50*", "75", "50*"]
+    assert rows["sit-down front-wheel force N"] == ["1234", "", "1234", "1234"]
+    assert rows["skill targets met"] == ["2 of 8", "0 of 8", "1", "0 of 8"]
+    assert "stand-up % (>= 90)" not in rows                    # neither run has it
+
+
+def test_seeds_names_a_run_without_an_eval_json(tmp_path, capsys):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "eval.json").write_text(json.dumps({"walk": {"lin_vel_error_m_s": 0.1}}))
+    assert evaluate.main(["seeds", "a", "--runs-dir", str(tmp_path)]) == 0
+    assert "| 0.1 |" in capsys.readouterr().out
+    assert evaluate.main(["seeds", "a", "b", "--runs-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert str(tmp_path / "b" / "eval.json") in err and len(err.strip().splitlines()) == 1
