@@ -242,8 +242,10 @@ def test_style_score_per_robot_adds_up_to_the_distance():
 def test_evaluation_is_calm_and_each_robustness_condition_changes_one_thing():
     import json
     config = json.loads((ROOT / "policies" / "paper" / "policy.json").read_text())["config"]
-    trained = {**config, "env": {**config["env"], "pushes": True, "randomize_friction": True, "terrain": True,
-                                 "walk_prefix_prob": [1.0, 0.75]}}
+    env = json.loads(json.dumps(config["env"]))                      # grouped, as a run saves it
+    env["disturb"].update(pushes=True, randomize_friction=True)
+    env["terrain"]["on"], env["tasks"]["walk_prefix_prob"] = True, [1.0, 0.75]
+    trained = {**config, "env": env}
     calm = evaluate.env_config(trained, num_envs=2)
     assert not (calm.disturb.pushes or calm.disturb.timed_pushes or calm.disturb.randomize_friction or calm.disturb.randomize_payload or calm.terrain.on)
     assert calm.tasks.walk_prefix_prob == 1.0           # walk -> stand: every robot walks its 2 s first
