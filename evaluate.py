@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 from collections import defaultdict
@@ -309,7 +310,9 @@ def read_eval(path: Path) -> dict:
 
 
 def same_policy(a: dict, b: dict) -> bool:
-    return (a.get("checkpoint"), a.get("iteration")) == (b.get("checkpoint"), b.get("iteration"))
+    """The same checkpoint file (relative, absolute or through a link) at the same iteration."""
+    where = lambda table: os.path.realpath(table["checkpoint"]) if table.get("checkpoint") else None   # noqa: E731
+    return (where(a), a.get("iteration")) == (where(b), b.get("iteration"))
 
 
 def format_eval(table: dict) -> str:

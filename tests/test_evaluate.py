@@ -320,6 +320,10 @@ def test_robustness_rows_of_hand_made_records_join_the_skills_table_of_the_same_
     assert json.loads((tmp_path / "broken.json").read_text()) == {"checkpoint": "x", "iteration": 1}
     evaluate.write_eval(tmp_path / "eval.json", {"checkpoint": str(policy), "iteration": 1400, "walk": {}})
     assert "robustness" in json.loads((tmp_path / "eval.json").read_text())
+    # ... nor of the same file named through a link to its folder (another checkout of runs/)
+    (tmp_path / "link").symlink_to(tmp_path)
+    evaluate.write_eval(tmp_path / "eval.json", {"checkpoint": str(tmp_path / "link" / "policy.pt"), "iteration": 1400})
+    assert "robustness" in json.loads((tmp_path / "eval.json").read_text())
     evaluate.write_eval(tmp_path / "eval.json", {"checkpoint": str(policy), "iteration": 1500, "walk": {}})
     assert "robustness" not in json.loads((tmp_path / "eval.json").read_text())
 
