@@ -467,7 +467,7 @@ def test_score_writes_the_teachers_table_against_the_clips_in_data(tmp_path, mon
         s = {"phi": clips[:, None, :P], "phi_next": clips[:, None, P:], "base_height": np.full((M, 1), 0.6),
              "style": np.full((M, 1), evaluate.env_aow.AowEnv.STYLE_NAMES.index("walk")),
              "lin_vel_error": np.full((M, 1), 0.25), "ang_vel_error": np.full((M, 1), 0.5),
-             "command": np.zeros((M, 1, 3))}
+             "command": np.zeros((M, 1, 3)), "too_fast": np.zeros((M, 1), bool)}
         return s, np.ones((M, 1), bool), np.array([False]), 0.02
     monkeypatch.setattr(evaluate, "skill_episodes", episodes)
     gen.score_teachers(("walk_teacher",), robots=2)
