@@ -891,7 +891,7 @@ class World(Scene, RoughTerrain, Pushes, DriveModel):
                 "goal_dx": goal_dx,
                 "knee_torque": self.tau[:, KFE], "base_vz": self.lin_w[:, 2], "command": cmd,
                 "hind_knee_q": self.q[:, KFE[2:]].mean(1),           # LH, RH (motion_data.LEGS)
-                "base_xyz": self.pos.copy(),                         # world frame (Fig. 5's path)
+                "base_xyz": self.pos,                                # world frame (Fig. 5's path)
                 "too_fast": tr.too_fast,                             # ended by the joint-velocity limits
                 "lin_vel_error": np.linalg.norm(cmd[:, :2] - lin_b[:, :2], axis=1) * (tasks == TASK_WALK),
                 "ang_vel_error": np.abs(cmd[:, 2] - self.ang_b[:, 2]) * (tasks == TASK_WALK),
