@@ -49,12 +49,12 @@ Workers (workers.py, AowEnv's base class WorkerPool): one process per core; a wo
 dies, raises or hangs stops them all with a WorkerError naming it. Builds of >= 1024 robots
 report progress on stderr.
 
-Sec. III-C's parts of World, each off by default: RoughTerrain (phi's base height is taken
-above the ground under the base; the observation stays blind, no height scan), Pushes, and
-DriveModel, a stand-in for the learned actuator network.
-Left out: the actuator network itself, terrain types beyond bumps (slopes, stairs), GPU
-simulation.
-Imports: numpy, torch (interface only), pybullet, the standard library, motion_data (phi), workers (the processes).
+Sec. III-C's parts of World, each off by default, are in robustness.py: RoughTerrain (phi's base
+height is taken above the ground under the base; the observation stays blind, no height scan),
+Pushes, and DriveModel, a stand-in for the learned actuator network.
+Left out: GPU simulation.
+Imports: numpy, torch (interface only), pybullet, the standard library, motion_data (phi), workers
+(the processes), robustness (Sec. III-C's parts).
 Dimensions: N robots, n of one world, O = 63 obs, A = J = 16 actions/joints, L = 12 leg joints,
 P = 50 phi columns, C = 57 motion-frame columns.
 """
@@ -77,6 +77,7 @@ from aow_config import (FRONT_WHEELS, NUM_TASKS, Q0, Q0_LEG, REWARD_TERMS, SCHED
                         task_shares, with_settings, GROUP_OF, by_name, scheduled, upgrade_settings)  # (the settings' interface)
 from workers import WorkerError, WorkerPool, concat_results  # noqa: F401 (the env's error)
 from motion_data import phi, PHI_DIM, FRAME_DIM, FRAME_SLICES, JOINT_NAMES, LEG_JOINTS, WHEEL_JOINTS
+from robustness import DriveModel, Pushes, RoughTerrain
 
 URDF = Path(__file__).resolve().parent / "robot" / "aow.urdf"
 NUM_OBS, NUM_ACTIONS = 63, 16
@@ -139,15 +140,6 @@ def pixels(points: np.ndarray, camera: dict, width: int, height: int) -> np.ndar
     clip = proj @ view @ np.c_[points, np.ones(len(points))].T              # (4, n)
     ndc = clip[:2] / clip[3]                                                  # -1..1, y up
     return np.stack([(ndc[0] + 1) / 2 * width, (1 - ndc[1]) / 2 * height], 1)
-
-
-def torque_speed_clip(tau, qd, saturation: float, speed: float, limit: float):
-    """An electric drive's torque-speed curve (Isaac Lab's DCMotor model): the torque it can
-    give in the direction it turns falls linearly from `saturation` at rest to 0 at `speed`
-    (more against it), never past +-limit: the URDF's speed limit becomes physical."""
-    top = np.clip(saturation * (1.0 - qd / speed), 0.0, limit)
-    bottom = np.clip(saturation * (-1.0 - qd / speed), -limit, 0.0)
-    return np.clip(tau, bottom, top)
 
 
 def task_counts(num_envs: int, weights) -> np.ndarray:
@@ -243,6 +235,7 @@ class Scene:
     """A part of World: the Bullet side. Building the world (solver, ground, robots, tables),
     reading the state into numpy (base, joints, wheels, contacts) and what follows from it
     (base-frame velocities, alpha, contact flags, phi), placing a robot, rendering."""
+    GROUND_GROUP = GROUP_GROUND            # the terrain's collision group (robustness.RoughTerrain)
 
     def _build_scene(self):
         """Solver settings, the ground plane, the robots on a grid and the duck robots' tables."""
@@ -387,173 +380,6 @@ class Scene:
 
     def close(self):
         pb.disconnect(self.p.cid)
-
-
-class RoughTerrain:
-    """A part of World (Sec. III-C): rough terrain for the walk robots, legged_gym's tiles in
-    one heightfield, and Rudin et al.'s curriculum moving each robot's level."""
-
-    def _build_terrain(self, rng):
-        """legged_gym's terrain, in one heightfield beside the robots' grid: a row of
-        terrain_levels square tiles, level k with smooth random bumps of k / (levels - 1) x
-        terrain_bump_m (noise on a 0.5 m lattice, interpolated to 0.1 m cells), never below the
-        plane. Walk robots start on their level's tile centre (robots of a world pass through
-        each other); duck and stand-up robots stay on the flat plane (chosen: their skills are
-        not locomotion). A level is drawn in 0..terrain_start_level (curriculum off: that level)."""
-        cfg, res = self.cfg, 0.1
-        cells = int(round(cfg.terrain.tile_m / res))
-        coarse = int(round(cfg.terrain.tile_m / 0.5)) + 1
-        fine = np.linspace(0, coarse - 1, cells)
-        tiles = []
-        for k in range(cfg.terrain.levels):
-            amp = cfg.terrain.bump_m * k / max(cfg.terrain.levels - 1, 1)
-            lattice = rng.uniform(-amp, amp, (coarse, coarse))
-            rows = np.array([np.interp(fine, np.arange(coarse), row) for row in lattice])       # (coarse, cells)
-            tiles.append(np.array([np.interp(fine, np.arange(coarse), col) for col in rows.T]).T + amp)
-        self.heights = np.concatenate(tiles, 0)                     # (levels x cells, cells), x then y
-        self.terrain_x0 = -cfg.terrain.tile_m * cfg.terrain.levels - 10.0   # left of the grid (x < 0)
-        nx, ny = self.heights.shape
-        shape = self.p.createCollisionShape(pb.GEOM_HEIGHTFIELD, meshScale=[res, res, 1.0],
-                                            heightfieldData=self.heights.flatten(order="F").tolist(),
-                                            numHeightfieldRows=nx, numHeightfieldColumns=ny)
-        # Bullet centres a heightfield between its lowest and highest point
-        centre = [self.terrain_x0 + (nx - 1) * res / 2, (ny - 1) * res / 2, (self.heights.max() + self.heights.min()) / 2]
-        self.terrain = self.p.createMultiBody(0, shape, basePosition=centre)
-        self.p.changeDynamics(self.terrain, -1, lateralFriction=1.0)
-        self.p.setCollisionFilterGroupMask(self.terrain, -1, GROUP_GROUND, 0x7FFFFFFF)
-        top = cfg.terrain.start_level
-        self.level = np.where(self.tasks == TASK_WALK, rng.integers(0, top + 1, self.n) if cfg.terrain.curriculum
-                              else top, 0)
-        self._index_bodies()
-
-    def tile_centre(self, level) -> np.ndarray:
-        """The world position of a level's tile centre, on the plane's z = 0. (3,)"""
-        return np.array([self.terrain_x0 + (level + 0.5) * self.cfg.terrain.tile_m, self.cfg.terrain.tile_m / 2, 0.0])
-
-    def ground_height(self, xy: np.ndarray) -> np.ndarray:
-        """The ground's height under world points xy (n, 2): bilinear in the heightfield, 0 off
-        it (the plane). Every step, for phi's base height: vectorised. (n,)"""
-        if self.terrain is None:
-            return np.zeros(len(xy))
-        h, res = self.heights, 0.1
-        i, j = (xy[:, 0] - self.terrain_x0) / res, xy[:, 1] / res
-        inside = (i >= 0) & (i <= h.shape[0] - 1) & (j >= 0) & (j <= h.shape[1] - 1)
-        i, j = np.clip(i, 0, h.shape[0] - 1), np.clip(j, 0, h.shape[1] - 1)
-        i0, j0 = np.minimum(i.astype(int), h.shape[0] - 2), np.minimum(j.astype(int), h.shape[1] - 2)
-        fi, fj = i - i0, j - j0
-        z = (h[i0, j0] * (1 - fi) * (1 - fj) + h[i0 + 1, j0] * fi * (1 - fj)
-             + h[i0, j0 + 1] * (1 - fi) * fj + h[i0 + 1, j0 + 1] * fi * fj)
-        return np.where(inside, z, 0.0)
-
-    def highest_ground_near(self, xy: np.ndarray, reach: float = 1.0) -> float:
-        """The highest ground within reach (m) of one world point xy (2,): where a reset robot
-        may stand. 0 on the plane."""
-        if self.terrain is None:
-            return 0.0
-        h, res, r = self.heights, 0.1, int(np.ceil(reach / 0.1))
-        i, j = int((xy[0] - self.terrain_x0) / res), int(xy[1] / res)
-        patch = h[max(i - r, 0):max(i + r + 2, 0), max(j - r, 0):max(j + r + 2, 0)]
-        return float(patch.max()) if patch.size else 0.0
-
-    def _update_levels(self, tr: Transition):
-        """Rudin et al.'s game-inspired curriculum, as legged_gym: a walk robot whose episode
-        ends a level up if it got further than half a tile from its start, down if it covered
-        less than half its commanded distance or fell; within 0..terrain_levels - 1."""
-        walk = tr.ended[self.tasks[tr.ended] == TASK_WALK]
-        far = np.linalg.norm(self.pos[walk, :2] - self.origin[walk, :2], axis=1)
-        asked = np.linalg.norm(self.cmd_base[walk, :2], axis=1) * self.ep_step[walk] * self.dt
-        up = far > self.cfg.terrain.tile_m / 2
-        down = ((far < 0.5 * asked) | tr.failed[walk]) & ~up
-        self.level[walk] = np.clip(self.level[walk] + up - down, 0, self.cfg.terrain.levels - 1)
-
-    def terrain_levels(self) -> np.ndarray:
-        """The tile levels of this world's walk robots."""
-        return self.level[self.tasks == TASK_WALK]
-
-
-class Pushes:
-    """A part of World (Sec. III-C): random pushes (legged_gym's base-velocity kicks) and the
-    timed push in the stand-up's critical phase. Their own random stream: switching them on
-    leaves every other draw as it was."""
-
-    def _allocate_pushes(self):
-        n = self.n
-        self.push_every = int(round(self.cfg.disturb.push_interval_s / self.dt))
-        self.pushed, self.timed_armed = np.zeros((2, n), bool)
-        self.next_push, self.alpha_prev = np.zeros(n, int), np.zeros(n)
-
-    def _reset_pushes(self, idx):
-        """The first random push at a random step of the first interval: robots kicked out of phase."""
-        self.pushed[idx] = False
-        self.alpha_prev[idx] = self.alpha[idx]
-        self.next_push[idx] = self.push_rng.integers(1, self.push_every + 1, len(idx))
-        self.timed_armed[idx] = self.push_rng.random(len(idx)) < self.cfg.disturb.timed_push_prob
-
-    def _pushes(self):
-        """Sec. III-C: random kicks every push_interval_s, and the timed kick of _timed_pushes."""
-        cfg, u = self.cfg, self.push_rng.uniform
-        if cfg.disturb.pushes:                           # legged_gym: a random horizontal velocity change
-            kick = self.ep_step == self.next_push
-            self.next_push[kick] += self.push_every
-            for robot in np.flatnonzero(kick):
-                self._kick(robot, np.append(u(-cfg.disturb.push_vel, cfg.disturb.push_vel, 2), 0.0))
-        if cfg.disturb.timed_pushes:
-            self._timed_pushes()
-        self.alpha_prev = self.alpha.copy()
-
-    def _timed_pushes(self):
-        """Sec. III-C's timed push, once in an armed stand-up episode (timed_push_prob): while
-        alpha falls from timed_push_alpha_deg to timed_push_alpha_min_deg (the trunk rising
-        towards balance; never at step 0), a kick of timed_push_vel backwards, along the rise:
-        the way that can tip the robot onto its back, a fall that ends the episode (a kick
-        forwards can only set it back on four wheels)."""
-        cfg, deg = self.cfg, np.degrees(self.alpha)
-        rising = (self.tasks == TASK_STANDUP) & (self.ep_step > 0) & (self.ep_step >= self.prefix) & \
-            (self.ep_step < self.sit_step) & (self.alpha < self.alpha_prev)
-        band = (deg > cfg.disturb.timed_push_alpha_min_deg) & (deg < cfg.disturb.timed_push_alpha_deg)
-        crit = rising & band & self.timed_armed & ~self.pushed
-        self.pushed |= crit
-        for robot in np.flatnonzero(crit):
-            heading = self.rot[robot, :2, 0] / max(np.linalg.norm(self.rot[robot, :2, 0]), 1e-6)
-            self._kick(robot, np.append(-cfg.disturb.timed_push_vel * heading, 0.0))
-
-    def _kick(self, robot, dv):
-        """Add dv (world frame, m/s) to a robot's base velocity."""
-        self.p.resetBaseVelocity(self.bodies[robot], (self.lin_w[robot] + dv).tolist(), self.ang_w[robot].tolist())
-
-
-class DriveModel:
-    """A part of World (Sec. III-C): the leg drives' stand-in for the paper's actuator network.
-    Each leg target reaches its drive actuator_latency_steps physics steps late (the bus), the
-    drive's PD runs on fresh q, qd and its torque follows through a first-order lag
-    (actuator_tau_s); with actuator_saturation_nm > 0 it also follows an electric motor's
-    torque-speed curve (torque_speed_clip). A delay inside the PD loop instead shook a standing
-    robot's legs (EXPERIMENTS.md#drive-in-the-loop). Episodes take it with drive_share."""
-
-    def _allocate_drive(self):
-        n, cfg = self.n, self.cfg.control
-        self.drive_hist = np.tile(Q0_LEG, (cfg.actuator_latency_steps + 1, n, 1))   # targets, newest first
-        self.drive_tau = np.zeros((n, 12))
-        self.drive_on = np.ones(n, bool)                # this episode with the drive model
-
-    def _reset_drive(self, idx):
-        self.drive_tau[idx] = 0.0
-        self.drive_hist[:, idx] = Q0_LEG                # the drive holds the default pose's target
-        self.drive_on[idx] = self.drive_rng.random(len(idx)) < self.cfg.control.drive_share   # all at 1
-
-    def _drive_target(self, q_target):
-        """The target the drive sees this physics step: the one sent latency steps ago. (n, L)"""
-        self.drive_hist = np.concatenate([q_target[None], self.drive_hist[:-1]])
-        return np.where(self.drive_on[:, None], self.drive_hist[-1], q_target)
-
-    def _drive_torque(self, tau, qd):
-        """The drive's torque: its PD's tau through the lag, and the torque-speed curve. (n, L)"""
-        cfg = self.cfg.control
-        gain = self.phys_dt / (cfg.actuator_tau_s + self.phys_dt)
-        self.drive_tau = self.drive_tau + gain * (tau - self.drive_tau)
-        drive = self.drive_tau if cfg.actuator_saturation_nm <= 0 else torque_speed_clip(
-            self.drive_tau, qd, cfg.actuator_saturation_nm, cfg.actuator_speed_rad_s, cfg.leg_torque_limit)
-        return np.where(self.drive_on[:, None], drive, tau)
 
 
 class World(Scene, RoughTerrain, Pushes, DriveModel):

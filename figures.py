@@ -1,5 +1,5 @@
 """Learning curves from runs' metrics.csv: a run's curves.png, and the paper's Fig. 6; the
-drawing of Fig. 5's view (its frames come from evaluate.py sit_strip).
+drawing of Fig. 5's view (its frames come from viewer.py sit_strip).
 
 Paper: Vollenweider et al., arXiv:2203.14912, Sec. III and Fig. 6: the stand-up reward
 r_stand, the two-wheel angular-velocity tracking reward and the maximum stand duration over

@@ -19,6 +19,7 @@ sys.path.insert(0, str(ROOT))
 import env_aow  # noqa: E402
 from env_aow import AowEnv, EnvConfig, Q0  # noqa: E402
 from motion_data import PHI_SLICES, phi_of_frames  # noqa: E402
+import robustness  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -682,7 +683,7 @@ def test_torque_speed_curve_by_hand_and_on_the_knees():
     # drive has 120 * (-1/3) = -40 in the direction of motion, against it the full -80 at +5 rad/s
     tau = np.array([100.0, -100.0, 80.0, 80.0, -80.0, 50.0, 50.0, -30.0, -80.0])
     qd = np.array([0.0, 0.0, 2.5, 5.0, 5.0, 7.5, 10.0, 10.0, -5.0])
-    np.testing.assert_allclose(env_aow.torque_speed_clip(tau, qd, 120.0, 7.5, 80.0),
+    np.testing.assert_allclose(robustness.torque_speed_clip(tau, qd, 120.0, 7.5, 80.0),
                                [80.0, -80.0, 80.0, 40.0, -80.0, 0.0, 0.0, -30.0, -40.0])
     fastest = {}
     for saturation in (0.0, 120.0):             # 0: the drive stand-in without the curve

@@ -15,6 +15,7 @@ import pytest
 import evaluate
 import figures
 import style_fidelity
+import viewer
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -369,23 +370,23 @@ def test_viewer_keys_switch_the_skill_and_step_the_command_within_its_range():
            "duck_cmd_vx": 0.5}
     state = {"style": env_aow.STYLE_WALK, "vx": 0.0, "yaw": 0.0}
     for _ in range(3):
-        state = evaluate.view_key(state, pb.B3G_UP_ARROW, cfg)
-    state = evaluate.view_key(state, pb.B3G_RIGHT_ARROW, cfg)
+        state = viewer.view_key(state, pb.B3G_UP_ARROW, cfg)
+    state = viewer.view_key(state, pb.B3G_RIGHT_ARROW, cfg)
     assert state == {"style": env_aow.STYLE_WALK, "vx": pytest.approx(0.3), "yaw": pytest.approx(-0.1)}
     for _ in range(15):                                                   # 1.8 m/s: held at the range
-        state = evaluate.view_key(state, pb.B3G_UP_ARROW, cfg)
+        state = viewer.view_key(state, pb.B3G_UP_ARROW, cfg)
     assert state["vx"] == 1.0
-    state = evaluate.view_key(state, ord("3"), cfg)                        # stand up: two-wheel range
+    state = viewer.view_key(state, ord("3"), cfg)                        # stand up: two-wheel range
     assert state == {"style": env_aow.STYLE_STAND, "vx": 0.5, "yaw": pytest.approx(-0.1)}
-    assert evaluate.view_key(state, ord("x"), cfg) == state               # not a key of the viewer
-    assert evaluate.view_key(state, ord(" "), cfg)["vx"] == 0.0
-    assert [evaluate.view_key(state, ord(k), cfg)["style"] for k in "1243"] == [0, 1, 3, 2]
+    assert viewer.view_key(state, ord("x"), cfg) == state               # not a key of the viewer
+    assert viewer.view_key(state, ord(" "), cfg)["vx"] == 0.0
+    assert [viewer.view_key(state, ord(k), cfg)["style"] for k in "1243"] == [0, 1, 3, 2]
     # the policy sees the selector and the command in its observation columns, scaled
-    obs = evaluate.steer(torch_zeros(2), {"style": env_aow.STYLE_STAND, "vx": 0.5, "yaw": -0.4}, cfg)
+    obs = viewer.steer(torch_zeros(2), {"style": env_aow.STYLE_STAND, "vx": 0.5, "yaw": -0.4}, cfg)
     # vx 0.5 x 2, yaw -0.4 x 0.25 (env_aow.OBS_SCALES)
     np.testing.assert_allclose(obs[:, 9:12].numpy(), [[1.0, 0.0, -0.1]] * 2, rtol=1e-6)
     assert obs[:, 56:60].tolist() == [[0, 0, 1, 0]] * 2
-    sit = evaluate.steer(torch_zeros(1), {"style": env_aow.STYLE_SIT, "vx": 0.5, "yaw": -0.4}, cfg)
+    sit = viewer.steer(torch_zeros(1), {"style": env_aow.STYLE_SIT, "vx": 0.5, "yaw": -0.4}, cfg)
     assert sit[0, 9:12].tolist() == [0.0, 0.0, 0.0]                       # sitting: no command
 
 
@@ -397,17 +398,17 @@ def torch_zeros(n):
 def test_viewer_on_a_headless_machine_is_one_clear_line(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     with pytest.raises(evaluate.EvalError, match=r"needs a display .*make play"):
-        evaluate.view(ROOT / "policies" / "paper" / "policy.pt", seconds=0.1)
+        viewer.view(ROOT / "policies" / "paper" / "policy.pt", seconds=0.1)
 
 
 def test_gif_frames_name_the_skill_selector_command_and_time():
     import env_aow
-    assert [evaluate.skill_label(s, ph) for s, ph in ((0, 0), (1, 0), (2, 0), (2, 1), (3, 2))] == \
+    assert [viewer.skill_label(s, ph) for s, ph in ((0, 0), (1, 0), (2, 0), (2, 1), (3, 2))] == \
         ["walk", "duck", "stand up", "drive on two wheels", "sit down"]
     blank = np.full((60, 200, 3), 255, np.uint8)
     extras = {"style": np.array([env_aow.STYLE_SIT]),
               "state": {"phase": np.array([2]), "command": np.array([[0.0, 0.0, 0.0]])}}
-    out = evaluate.labelled(blank, extras, 0, 5.2)
+    out = viewer.labelled(blank, extras, 0, 5.2)
     assert out.shape == blank.shape and (out[:28] < 128).any() and (out[30:] == 255).all()   # text on top
 
 
@@ -562,7 +563,7 @@ def test_sit_strip_of_the_shipped_policy_follows_its_base_down():
     covers 1.5 s of 0.02 s steps (76 points); the camera is held on the base at the command,
     so the first point lies at the image's middle column (x = 160 of 320); the base ends
     lower than it began, so further down the image (larger y)."""
-    strip = evaluate.sit_strip(evaluate.SHIPPED, robots=1)
+    strip = viewer.sit_strip(evaluate.SHIPPED, robots=1)
     assert strip is not None, "the shipped policy's robot 0 fell before sitting down"
     frames, px, rate, robot = strip
     assert len(frames) == 6 and frames[0].shape == (240, 320, 3) and robot == 0

@@ -1,11 +1,13 @@
 """The design card's promises about the layout: flat concept files, each copyable alone.
 
 A concept file may import only what its docstring allows: ppo.py and discriminator.py torch
-+ the standard library, motion_data.py numpy (+ torch; its `check` clip_physics), clip_physics.py numpy and motion_data, env_aow.py adds pybullet and
-motion_data (for the one phi definition), style_fidelity.py numpy, torch and motion_data (the
-clips it scores against), evaluate.py needs env_aow, ppo, motion_data, style_fidelity and figures (not
-multiamp), figures.py numpy, matplotlib, PIL and aow_config (Table II's terms),
-multiamp.py wires them all.
++ the standard library, motion_data.py numpy (+ torch; its `check` clip_physics),
+clip_physics.py numpy and motion_data, env_aow.py adds pybullet, motion_data (for the one phi
+definition) and robustness.py (Sec. III-C's parts: numpy, pybullet, aow_config),
+style_fidelity.py numpy, torch and motion_data (the clips it scores against), evaluate.py
+env_aow, ppo, motion_data, style_fidelity and figures (not multiamp; viewer.py for play and
+fig5), viewer.py pybullet, PIL and evaluate, figures.py numpy, matplotlib, PIL and aow_config
+(Table II's terms), multiamp.py wires them all.
 """
 import ast
 import pathlib
@@ -19,13 +21,15 @@ THIRD_PARTY = {
     "discriminator.py": {"torch"},
     "motion_data.py": {"numpy", "torch", "clip_physics"},
     "clip_physics.py": {"numpy", "motion_data"},
-    "env_aow.py": {"numpy", "torch", "pybullet", "pybullet_data", "motion_data", "workers", "aow_config"},
+    "env_aow.py": {"numpy", "torch", "pybullet", "pybullet_data", "motion_data", "workers", "aow_config", "robustness"},
+    "robustness.py": {"numpy", "pybullet", "aow_config"},
     "aow_config.py": {"numpy", "motion_data"},
     "train_config.py": {"torch", "ppo", "discriminator", "motion_data", "aow_config"},
     "run_files.py": {"numpy", "torch", "ppo", "train_config"},
     "workers.py": {"numpy"},
-    "evaluate.py": {"numpy", "torch", "pybullet", "matplotlib", "PIL", "onnx", "env_aow", "ppo", "motion_data",
-                    "style_fidelity", "figures"},
+    "evaluate.py": {"numpy", "torch", "onnx", "env_aow", "ppo", "motion_data", "style_fidelity", "figures",
+                    "viewer"},
+    "viewer.py": {"numpy", "torch", "pybullet", "PIL", "env_aow", "figures", "evaluate"},
     "figures.py": {"numpy", "matplotlib", "PIL", "aow_config"},
     "style_fidelity.py": {"numpy", "torch", "motion_data"},
     "multiamp.py": {"numpy", "torch", "tqdm", "env_aow", "aow_config", "train_config", "run_files", "ppo", "discriminator", "motion_data",
