@@ -1,9 +1,9 @@
 """Sec. III-C's robustness measures, as parts of env_aow.World: rough terrain with its
 curriculum, random and timed pushes, and the leg drives' model.
 
-Paper: Vollenweider et al., arXiv:2203.14912, Sec. III-C: "an actuator model", "rough terrain
-... with a curriculum", random pushes, pushes timed to the stand-up's critical phase, and a
-termination on joint velocities (that one is World's check_termination). Each class is a mixin
+Paper: Vollenweider et al., arXiv:2203.14912, Sec. III-C: an actuator model, rough terrain under
+a curriculum, random pushes, pushes timed to the stand-up's critical phase, and a termination on
+joint velocities (that one is World._check_termination in env_aow.py). Each class is a mixin
 of World and reads World's arrays: self.p (its Bullet client), self.cfg, self.n robots,
 self.tasks, self.pos, self.rot, self.lin_w, self.ang_w, self.alpha, self.ep_step, self.dt.
 Each is off by default (aow_config: terrain.on, disturb.pushes, disturb.timed_pushes,
