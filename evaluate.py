@@ -191,7 +191,9 @@ def standup_metrics(s: dict, alive: np.ndarray, fell: np.ndarray, dt: float):
            "peak_front_wheel_force_N": mean("front_force"),
            # Fig. 5's order: share of sit-downs whose hind knees lead the tilt, and by how long
            "knee_first_rate": float(np.mean(np.array(peaks["knee_lead"]) > 0)) if peaks["knee_lead"] else nan,
-           "knee_lead_s": mean("knee_lead")}
+           "knee_lead_s": mean("knee_lead"),
+           # of the robots that stood: sit-downs the joint-velocity limits ended (Sec. III-C, D26)
+           "ended_by_joint_limit": float((s["too_fast"] & sitting).any(0)[stood].mean()) if stood.any() else nan}
     return stand, sit
 
 

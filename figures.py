@@ -166,6 +166,7 @@ SEEDS_ROWS = {
     "sit-down front-wheel force N": (("sitdown", "peak_front_wheel_force_N"), "low", None, 1),
     "sit-down knee torque Nm": (("sitdown", "peak_knee_torque_Nm"), "low", None, 1),
     "sit-down hind knees first %": (("sitdown", "knee_first_rate"), "high", None, 100),
+    "sit-down ended by the joint limits %": (("sitdown", "ended_by_joint_limit"), "low", None, 100),
     **{f"D accuracy, last 500, {s} (<= 0.9)": (("disc_accuracy", s), "low", 0.9, 1) for s in ("walk", "duck", "sit")},
     **{f"style distance, {s}": (("style", s, "nn_distance"), "low", None, 1) for s in ("walk", "duck", "sit")},
     **{f"{push} pushes: {skill} %": (("robustness", f"{push}_pushes", skill), "high", None, 100)

@@ -27,7 +27,7 @@ def standup_records():
     f = lambda v=0.0: np.full((T, N), v)                                   # noqa: E731
     s = {"phase": f(0).astype(int), "standing": f(0).astype(bool), "front_contact": f(1).astype(bool),
          "alpha": f(1.5), "nav_error": f(0.2), "base_vz": f(0.1), "knee_torque": np.full((T, N, 4), 5.0),
-         "front_force": f(100.0), "hind_knee_q": f(-1.0)}
+         "front_force": f(100.0), "hind_knee_q": f(-1.0), "too_fast": f(0).astype(bool)}
     alive = f(1).astype(bool)
     # robot 0: stands at t = 2..5, drives (phase 1) from t = 3, sit command at t = 6, front
     # wheels down again at t = 7 with a vertical speed of 0.8 m/s and a knee torque of 30 Nm
@@ -77,6 +77,18 @@ def test_standup_metrics_on_hand_made_records():
     assert sit["peak_vertical_speed_m_s"] == pytest.approx(0.8)  # max |vz| over t = 2..12
     assert sit["peak_knee_torque_Nm"] == pytest.approx(30.0)
     assert sit["peak_front_wheel_force_N"] == pytest.approx(650.0)
+    assert sit["ended_by_joint_limit"] == 0.0
+
+
+def test_sit_downs_ended_by_the_joint_limits_count_after_the_sit_command_only():
+    # robot 0 (stood, sit command at t = 6) now ends by the limits at t = 8, after the
+    # command; robot 2 (stood) by the limits at t = 5, before it: 1 of the 2 that stood
+    s, alive, fell, dt = standup_records()
+    s["too_fast"][8, 0], s["too_fast"][5, 2] = True, True
+    alive[9:, 0], fell[0] = False, True
+    _, sit = evaluate.standup_metrics(s, alive, fell, dt)
+    assert sit["ended_by_joint_limit"] == pytest.approx(1 / 2)
+    assert sit["success_rate"] == 0.0                           # robot 0 fell
 
 
 def test_knee_first_order_of_the_sit_down_on_hand_made_records():
@@ -89,7 +101,7 @@ def test_knee_first_order_of_the_sit_down_on_hand_made_records():
     f = lambda v=0.0: np.full((T, N), v)                                   # noqa: E731
     s = {"phase": f(0).astype(int), "standing": f(0).astype(bool), "front_contact": f(1).astype(bool),
          "alpha": f(0.0), "nav_error": f(0.0), "base_vz": f(0.0), "knee_torque": np.zeros((T, N, 4)),
-         "front_force": f(0.0), "hind_knee_q": f(-1.0)}
+         "front_force": f(0.0), "hind_knee_q": f(-1.0), "too_fast": f(0).astype(bool)}
     s["standing"][1:5], s["phase"][5:], s["front_contact"][1:10] = True, 2, False
     s["alpha"][5:11, 0] = 0, 0, .25, .5, 1, 1.5
     s["alpha"][5:11, 1] = 0, 1, 1.25, 1.5, 1.5, 1.5
