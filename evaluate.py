@@ -576,10 +576,15 @@ def run_command(args) -> str:
         paths = [Path(p) if Path(p).is_file() else policy_of(Path(args.runs_dir) / p, None) for p in args.policies]
         rows = []
         for name, path in zip(args.policies, paths):
-            if (strip := viewer.sit_strip(path)) is None:
+            label, strip = "", viewer.sit_strip(path)
+            if strip is None:                # every sit-down ended: seen again, run on past the limits
+                print(f"evaluate: {path}: no robot of 8 ran on through the sit-down; drawn again with the "
+                      f"joint-velocity termination off", file=sys.stderr)
+                label, strip = ", past the joint-speed limits", viewer.sit_strip(path, past_limits=True)
+            if strip is None:
                 raise EvalError(f"{path}: no robot of 8 ran on through the sit-down; nothing to draw")
             frames, px, rate, robot = strip
-            rows.append((f"{name} (robot {robot})", frames, px, rate))
+            rows.append((f"{name} (robot {robot}{label})", frames, px, rate))
         return f"wrote {figures.fig5(rows, viewer.STRIP_S, args.out)}"
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", args.run_name):
         raise EvalError(f"--run-name {args.run_name!r}: one folder name under {args.runs_dir} (letters, "

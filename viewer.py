@@ -32,14 +32,16 @@ STRIP_CAMERA = {"distance": 2.4, "yaw": 0.0, "pitch": 0.0}    # from the side (x
 STRIP_SIZE = (320, 240)
 
 
-def sit_strip(path: Path, robots: int = 8) -> tuple:
+def sit_strip(path: Path, robots: int = 8, past_limits: bool = False) -> tuple:
     """robots of the policy stand up and are commanded to sit at 5 s; the first whose episode
     runs on to the last frame -> (its frames at STRIP_S after the command, from a side camera
     held where it was then; its base's path from the command on in those frames' pixels
-    (n, 2); the path's steps per s; which robot). None if every episode ended before."""
+    (n, 2); the path's steps per s; which robot). None if every episode ended before.
+    past_limits: the joint-velocity termination off, so that a sit-down it would end is seen."""
     act, config, _ = load_policy(path)
     env = env_for(config, num_envs=robots, seed=7, task_weights=(0.0, 0.0, 1.0), walk_prefix_s=(0.0, 0.0),
-                  sit_time_s=(5.0, 5.0), robots_per_world=1)
+                  sit_time_s=(5.0, 5.0), robots_per_world=1,
+                  **({"joint_vel_termination": False} if past_limits else {}))
     sit = round(5.0 / env.dt)
     shots = [sit + round(t / env.dt) for t in STRIP_S]
     frames, xyz, cameras, ended = [], [], [], np.zeros(robots, bool)

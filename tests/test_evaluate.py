@@ -608,3 +608,18 @@ def test_seeds_names_a_run_without_an_eval_json(tmp_path, capsys):
     assert evaluate.main(["seeds", "a", "b", "--runs-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert str(tmp_path / "b" / "eval.json") in err and len(err.strip().splitlines()) == 1
+
+
+def test_fig5_draws_a_sit_down_the_limits_end_past_them_and_says_so(tmp_path, monkeypatch):
+    # every episode ends by the joint limits (sit_strip None); drawn again with them off
+    import viewer as v
+    calls, rows = [], []
+    strip = ([np.zeros((10, 20, 3), np.uint8)] * len(v.STRIP_S), np.zeros((2, 2)), 50.0, 3)
+    monkeypatch.setattr(v, "sit_strip", lambda path, past_limits=False: calls.append(past_limits) or
+                        (strip if past_limits else None))
+    monkeypatch.setattr(figures, "fig5", lambda r, times, out: rows.extend(r) or out)
+    policy = tmp_path / "policy.pt"
+    policy.write_bytes(b"")
+    assert evaluate.main(["fig5", str(policy), "--out", str(tmp_path / "f.png")]) == 0
+    assert calls == [False, True]
+    assert rows[0][0] == f"{policy} (robot 3, past the joint-speed limits)"
